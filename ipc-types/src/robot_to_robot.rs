@@ -33,9 +33,18 @@ pub struct Beacon {
     pub estimate: [f64; 2],
     /// [`BEACON_HAS_ESTIMATE`].
     pub flags: u32,
-    /// Padding, zero.
-    pub reserved: u32,
+    /// The neighbour whose beacon this one echoes ([`NO_ECHO`]: none): the cross-host latency
+    /// probe. That neighbour computes the round trip on its own clock as
+    /// (receipt − `echo_stamp_ns`) − `echo_hold_ns`, and takes half of it (hosts' clocks differ).
+    pub echo_to: u32,
+    /// The echoed beacon's `stamp_ns` (the neighbour's clock).
+    pub echo_stamp_ns: u64,
+    /// How long this robot held the echoed beacon, receipt to this beacon's stamp, ns (its clock).
+    pub echo_hold_ns: u64,
 }
+
+/// [`Beacon::echo_to`] when the beacon echoes nobody.
+pub const NO_ECHO: u32 = u32::MAX;
 
 impl Beacon {
     /// An empty beacon from `robot`.
@@ -51,7 +60,9 @@ impl Beacon {
             light: 0.0,
             estimate: [0.0; 2],
             flags: 0,
-            reserved: 0,
+            echo_to: NO_ECHO,
+            echo_stamp_ns: 0,
+            echo_hold_ns: 0,
         }
     }
 
@@ -86,8 +97,15 @@ pub struct LatencyStats {
     pub received: u64,
     /// Largest latency seen, ns.
     pub max_ns: u64,
-    /// Counts per bucket of [`crate::latency`].
+    /// Counts per bucket of [`crate::latency`], beacons from robots on this robot's host.
     pub hist: [u64; latency::BUCKETS],
+    /// Cross-host latency samples (half the round trip of this robot's beacons echoed by a
+    /// robot on another host, see [`Beacon::echo_to`]).
+    pub cross_received: u64,
+    /// Largest cross-host sample, ns.
+    pub cross_max_ns: u64,
+    /// Counts per bucket of the cross-host samples.
+    pub cross_hist: [u64; latency::BUCKETS],
 }
 
 impl LatencyStats {
@@ -100,6 +118,9 @@ impl LatencyStats {
             received: 0,
             max_ns: 0,
             hist: [0; latency::BUCKETS],
+            cross_received: 0,
+            cross_max_ns: 0,
+            cross_hist: [0; latency::BUCKETS],
         }
     }
 

@@ -46,6 +46,28 @@ pub struct Scenario {
     /// Scheduled faults.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<Fault>,
+    /// Where the robots run when the fleet spans hosts (`[[hosts]]`); empty: all on one.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub hosts: Vec<Host>,
+}
+
+/// `[[hosts]]`: one host of a fleet that spans several, and the robots it runs.
+///
+/// The world and the supervisor run where `fleet run` starts, the *home* host: the entry with
+/// `home = true`, if any, names it. Robots on no entry run at home too. Every other entry is a
+/// host on which `fleet agent` runs the robots listed, in its own iceoryx2 prefix
+/// (`services::prefix(run, Some(name))`), joined to home by the run's tunnel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Host {
+    /// The host's name in the run: lowercase letters, digits and '-', at most 16 characters.
+    pub name: String,
+    /// Whether this is the home host (world and supervisor).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub home: bool,
+    /// The robots it runs.
+    #[serde(default)]
+    pub robots: Vec<u32>,
 }
 
 impl Default for Scenario {
@@ -66,6 +88,7 @@ impl Default for Scenario {
             supervisor: SupervisorCfg::default(),
             obstacles: Vec::new(),
             faults: Vec::new(),
+            hosts: Vec::new(),
         }
     }
 }
@@ -835,6 +858,113 @@ pub struct StartState {
 pub const MAX_START_DRAWS: usize = 10_000;
 
 impl Scenario {
+    /// The host robot `robot` runs on, `None` for the home host (world and supervisor).
+    pub fn host_of(&self, robot: u32) -> Option<crate::ids::HostName> {
+        self.hosts
+            .iter()
+            .filter(|h| !h.home)
+            .find(|h| h.robots.contains(&robot))
+            .and_then(|h| crate::ids::HostName::new(&h.name).ok())
+    }
+
+    /// The hosts other than home that run at least one robot, with their robots, in file order.
+    pub fn remote_hosts(&self) -> Vec<(crate::ids::HostName, Vec<u32>)> {
+        self.hosts
+            .iter()
+            .filter(|h| !h.home && !h.robots.is_empty())
+            .filter_map(|h| {
+                let name = crate::ids::HostName::new(&h.name).ok()?;
+                let mut r: Vec<u32> = h
+                    .robots
+                    .iter()
+                    .copied()
+                    .filter(|&i| i < self.robots.count)
+                    .collect();
+                r.sort_unstable();
+                r.dedup();
+                Some((name, r))
+            })
+            .collect()
+    }
+
+    /// Moves `robots` to host `name` (the `--host NAME=IDS` flag): off every other host, onto
+    /// that one (created if new, as a remote host unless it is the home entry).
+    pub fn place(&mut self, name: &str, robots: &[u32]) {
+        for h in &mut self.hosts {
+            h.robots.retain(|r| !robots.contains(r));
+        }
+        match self.hosts.iter_mut().find(|h| h.name == name) {
+            Some(h) => h.robots.extend_from_slice(robots),
+            None => self.hosts.push(Host {
+                name: name.to_owned(),
+                home: false,
+                robots: robots.to_vec(),
+            }),
+        }
+    }
+
+    fn host_problems(&self, p: &mut Vec<Problem>) {
+        let mut seen_robot: Vec<Option<usize>> = Vec::new();
+        let mut homes = 0;
+        for (k, h) in self.hosts.iter().enumerate() {
+            if let Err(e) = crate::ids::HostName::new(&h.name) {
+                p.push(problem(
+                    format!("hosts[{k}].name"),
+                    format!(
+                        "host name {:?} is not valid ({e}): use lowercase letters, digits and '-', at most {} characters",
+                        h.name,
+                        crate::ids::HostName::MAX_LEN
+                    ),
+                ));
+            }
+            if self.hosts[..k].iter().any(|o| o.name == h.name) {
+                p.push(problem(
+                    format!("hosts[{k}].name"),
+                    format!(
+                        "host {:?} is listed twice: give each host one [[hosts]] entry",
+                        h.name
+                    ),
+                ));
+            }
+            if h.home {
+                homes += 1;
+                if homes > 1 {
+                    p.push(problem(
+                        format!("hosts[{k}].home"),
+                        "only one host can be home (where the world and the supervisor run)",
+                    ));
+                }
+            }
+            for &r in &h.robots {
+                if r >= self.robots.count {
+                    p.push(problem(
+                        format!("hosts[{k}].robots"),
+                        format!(
+                            "host {:?} lists robot {r}, but the fleet has robots 0 to {}",
+                            h.name,
+                            self.robots.count.saturating_sub(1)
+                        ),
+                    ));
+                    continue;
+                }
+                let r = r as usize;
+                if seen_robot.len() <= r {
+                    seen_robot.resize(r + 1, None);
+                }
+                match seen_robot[r] {
+                    Some(other) if other != k => p.push(problem(
+                        format!("hosts[{k}].robots"),
+                        format!(
+                            "robot {r} is placed on host {:?} and on host {:?}: place each robot on one host",
+                            self.hosts[other].name, h.name
+                        ),
+                    )),
+                    _ => seen_robot[r] = Some(k),
+                }
+            }
+        }
+    }
+
     /// Number of steps of the run.
     pub fn ticks(&self) -> u64 {
         (self.duration_s / self.dt_s).round().max(0.0) as u64
@@ -867,6 +997,7 @@ impl Scenario {
     pub fn problems(&self) -> Vec<Problem> {
         let mut p = Vec::new();
         let finite_pos = |v: f64| v.is_finite() && v > 0.0;
+        self.host_problems(&mut p);
         if self.name.trim().is_empty() {
             p.push(problem(
                 "name",

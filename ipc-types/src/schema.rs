@@ -8,6 +8,7 @@ use core::mem::{align_of, offset_of, size_of};
 use iceoryx2::prelude::ZeroCopySend;
 use serde::Serialize;
 
+use crate::agent::{AgentOrder, AgentReport, ScenarioHeader};
 use crate::robot_to_robot::{Beacon, LatencyStats, LinkStat, LinkStatsHeader};
 use crate::robot_to_world::Command;
 use crate::supervisor_to_world::Control;
@@ -83,6 +84,7 @@ pub fn payloads() -> Vec<PayloadLayout> {
             dead,
             links_in,
             near,
+            answered,
             dead_count,
             flags
         }),
@@ -109,7 +111,9 @@ pub fn payloads() -> Vec<PayloadLayout> {
             light,
             estimate,
             flags,
-            reserved
+            echo_to,
+            echo_stamp_ns,
+            echo_hold_ns
         }),
         layout!(LatencyStats {
             version,
@@ -117,7 +121,10 @@ pub fn payloads() -> Vec<PayloadLayout> {
             tick,
             received,
             max_ns,
-            hist
+            hist,
+            cross_received,
+            cross_max_ns,
+            cross_hist
         }),
         layout!(LinkStat {
             from,
@@ -184,6 +191,29 @@ pub fn payloads() -> Vec<PayloadLayout> {
             sim_time_s,
             stamp_ns,
             detail
+        }),
+        layout!(AgentOrder {
+            version,
+            kind,
+            seq,
+            stamp_ns,
+            robot,
+            incarnation,
+            signal,
+            reserved
+        }),
+        layout!(AgentReport {
+            version,
+            kind,
+            acked,
+            echo_stamp_ns,
+            echo_hold_ns,
+            robot,
+            incarnation,
+            code,
+            signal,
+            flags,
+            reserved
         }),
     ]
 }
@@ -269,6 +299,23 @@ pub fn services() -> Vec<ServiceLayout> {
             tn(<Control as ZeroCopySend>::type_name),
             false,
         ),
+        plain(
+            "host/<h>/order",
+            tn(<AgentOrder as ZeroCopySend>::type_name),
+            false,
+        ),
+        plain(
+            "host/<h>/report",
+            tn(<AgentReport as ZeroCopySend>::type_name),
+            false,
+        ),
+        ServiceLayout {
+            name: "host/<h>/scenario",
+            payload: "u8",
+            header: Some(tn(<ScenarioHeader as ZeroCopySend>::type_name)),
+            slice: true,
+            event: false,
+        },
     ]
 }
 

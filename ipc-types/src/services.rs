@@ -17,11 +17,15 @@
 //! | `world/links`                   | pub-sub        | world       | monitors             |
 //! | `world/events`                  | pub-sub        | world       | supervisor, monitors |
 //! | `supervisor/control`            | pub-sub        | supervisor  | world                |
+//! | `host/<h>/order`                | pub-sub        | supervisor  | agent of host h      |
+//! | `host/<h>/report`               | pub-sub        | agent of h  | supervisor           |
+//! | `host/<h>/scenario`             | pub-sub        | supervisor  | agent of host h      |
 
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
+use crate::agent::{AgentOrder, AgentReport, ScenarioHeader};
 use crate::bits::RobotBits;
 use crate::ids::{HostName, RobotId, RunId};
 use crate::robot_to_robot::{Beacon, LatencyStats, LinkStat, LinkStatsHeader};
@@ -179,6 +183,85 @@ pub fn robot_node_name(run: &RunId, robot: RobotId) -> NodeName {
 /// Node name of the supervisor: `fleet/<run>/supervisor`.
 pub fn supervisor_node_name(run: &RunId) -> NodeName {
     NodeName::new(&format!("fleet/{run}/supervisor")).expect("valid node name")
+}
+
+/// Node name of the agent of `host`: `fleet/<run>/agent/<host>`.
+pub fn agent_node_name(run: &RunId, host: &HostName) -> NodeName {
+    NodeName::new(&format!("fleet/{run}/agent/{host}")).expect("valid node name")
+}
+
+/// Node name of a run's tunnel (one per host): `fleet/<run>/tunnel`.
+pub fn tunnel_node_name(run: &RunId) -> NodeName {
+    NodeName::new(&format!("fleet/{run}/tunnel")).expect("valid node name")
+}
+
+/// The pattern of every service of a run, `fleet/<run>/*`: what its tunnel bridges, and
+/// nothing else.
+pub fn run_pattern(run: &RunId) -> String {
+    format!("fleet/{run}/*")
+}
+
+/// `fleet/<run>/host/<h>/order`.
+pub fn order_name(run: &RunId, host: &HostName) -> ServiceName {
+    service_name(format!("fleet/{run}/host/{host}/order"))
+}
+
+/// `fleet/<run>/host/<h>/report`.
+pub fn report_name(run: &RunId, host: &HostName) -> ServiceName {
+    service_name(format!("fleet/{run}/host/{host}/report"))
+}
+
+/// `fleet/<run>/host/<h>/scenario`.
+pub fn scenario_name(run: &RunId, host: &HostName) -> ServiceName {
+    service_name(format!("fleet/{run}/host/{host}/scenario"))
+}
+
+/// Agent orders and reports: rare, and none may be overwritten before it is read.
+pub const AGENT_QOS: Qos = Qos {
+    buffer: 256,
+    history: 0,
+};
+
+// The agent's services are opened with the limits of an empty fleet on both sides: the agent
+// opens them before it has the scenario, so before it knows the fleet's size.
+
+/// Opens `host/<h>/order` (pub-sub) and its event service, which wakes the agent.
+pub fn open_order(
+    node: &Node<Ipc>,
+    run: &RunId,
+    host: &HostName,
+) -> Result<(PubSub<AgentOrder>, Event), ServiceOpenError> {
+    let name = order_name(run, host);
+    Ok((
+        pubsub(node, &name, AGENT_QOS, 0, FEW_READERS)?,
+        event_service(node, &name, 0)?,
+    ))
+}
+
+/// Opens `host/<h>/report`.
+pub fn open_report(
+    node: &Node<Ipc>,
+    run: &RunId,
+    host: &HostName,
+) -> Result<PubSub<AgentReport>, ServiceOpenError> {
+    pubsub(node, &report_name(run, host), AGENT_QOS, 0, FEW_READERS)
+}
+
+/// Opens `host/<h>/scenario` (the resolved scenario's text behind a [`ScenarioHeader`]).
+pub fn open_scenario(
+    node: &Node<Ipc>,
+    run: &RunId,
+    host: &HostName,
+) -> Result<PubSubSlice<u8, ScenarioHeader>, ServiceOpenError> {
+    pubsub_slice(
+        node,
+        &scenario_name(run, host),
+        Qos {
+            buffer: 4,
+            history: 0,
+        },
+        0,
+    )
 }
 
 /// Why a service could not be opened.

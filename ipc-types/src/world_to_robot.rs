@@ -41,6 +41,11 @@ pub struct SenseFrame {
     /// candidates, a superset of `links_in` with a margin so that a subscription is in place
     /// before the link comes up).
     pub near: RobotBits,
+    /// Bit j set: the world applied robot j's command of the previous tick (lockstep), so
+    /// robot j's beacon of that tick exists. A robot on another host than j waits (bounded)
+    /// until those beacons have crossed the tunnel before it runs its controller, so that the
+    /// placement of robots on hosts never changes a lockstep result.
+    pub answered: RobotBits,
     /// Number of valid entries in `dead`.
     pub dead_count: u32,
     /// [`SENSE_SETUP`], [`SENSE_STOP`].
@@ -62,6 +67,7 @@ impl SenseFrame {
             dead: [[0.0; 3]; MAX_DEAD_OBSTACLES],
             links_in: [0; LINK_WORDS],
             near: [0; LINK_WORDS],
+            answered: [0; LINK_WORDS],
             dead_count: 0,
             flags: 0,
         }

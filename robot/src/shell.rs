@@ -20,7 +20,7 @@ use ipc_types::bits::{self, RobotBits};
 use ipc_types::clock::monotonic_ns;
 use ipc_types::ids::{RobotId, RunId};
 use ipc_types::robot_to_robot::{
-    Beacon, LatencyStats, LinkStat, LinkStatsHeader, BEACON_HAS_ESTIMATE,
+    Beacon, LatencyStats, LinkStat, LinkStatsHeader, BEACON_HAS_ESTIMATE, NO_ECHO,
 };
 use ipc_types::robot_to_world::{Command, CMD_HAS_ESTIMATE, CMD_HELLO, CMD_READY};
 use ipc_types::scenario::{Mode, Scenario};
@@ -55,6 +55,11 @@ struct Link {
     _service: PubSub<Beacon>,
     sub: Subscriber<Ipc, Beacon, ()>,
     last_near_tick: u64,
+    /// The tick during which the subscription was made: the neighbour's beacons from tick
+    /// `since_tick + 2` on are sure to reach it (see [`Shell::await_cross_host_beacons`]).
+    since_tick: u64,
+    /// The tick of the newest beacon received from the neighbour.
+    newest: Option<u64>,
 }
 
 struct Shell {
@@ -88,6 +93,16 @@ struct Shell {
     set_up: bool,
     /// Tick frames handled by this process.
     frames: u64,
+    /// Per robot: it runs on another host than this one (`[[hosts]]`).
+    cross: Vec<bool>,
+    /// Whether any robot runs on another host.
+    any_cross: bool,
+    /// Per cross-host neighbour: the newest beacon not yet echoed, (its stamp, receipt here).
+    echo_due: Vec<Option<(u64, u64)>>,
+    /// Round-robin position of the next echo.
+    echo_next: usize,
+    /// Lockstep: the longest wait for cross-host beacons before a tick goes on without them.
+    cross_wait: Duration,
 }
 
 /// A seam for test fixtures that fake a misbehaving robot (one that hangs or crashes at a
@@ -163,7 +178,8 @@ impl Shell {
             return Err(anyhow!("robot {me} does not exist in a fleet of {robots}"));
         }
         let run = args.run.clone();
-        let cfg = services::config(&run, None, robots);
+        let host = scenario.host_of(me);
+        let cfg = services::config(&run, host.as_ref(), robots);
         let node = NodeBuilder::new()
             .name(&services::robot_node_name(&run, args.robot))
             .config(&cfg)
@@ -262,6 +278,15 @@ impl Shell {
             stats: Box::new(LatencyStats::zeroed(me)),
             set_up: false,
             frames: 0,
+            cross: (0..robots as u32)
+                .map(|j| scenario.host_of(j) != host)
+                .collect(),
+            any_cross: (0..robots as u32).any(|j| scenario.host_of(j) != host),
+            echo_due: vec![None; robots],
+            echo_next: 0,
+            cross_wait: Duration::from_secs_f64(
+                (scenario.supervisor.lockstep_timeout_s / 4.0).clamp(0.05, 2.0),
+            ),
         })
     }
 
@@ -305,6 +330,9 @@ impl Shell {
         self.inbox.set_links(k, &frame.links_in);
         self.update_subscriptions(&frame.near, k, false);
         self.drain_beacons();
+        if self.mode == Mode::Lockstep && self.any_cross {
+            self.await_cross_host_beacons(frame);
+        }
         match self.mode {
             Mode::Lockstep => {
                 self.inbox
@@ -366,8 +394,13 @@ impl Shell {
         };
         self.seq += 1;
         if let Ok(sample) = self.beacon_pub.loan_uninit() {
+            let now = monotonic_ns();
+            let (echo_to, echo_stamp_ns, echo_hold_ns) = self.next_echo(now);
             let sample = sample.write_payload(Beacon {
-                stamp_ns: monotonic_ns(),
+                stamp_ns: now,
+                echo_to,
+                echo_stamp_ns,
+                echo_hold_ns,
                 ..b
             });
             let _ = sample.send();
@@ -448,12 +481,63 @@ impl Shell {
             _service: service,
             sub,
             last_near_tick: tick,
+            since_tick: tick,
+            newest: None,
         })
+    }
+
+    /// Lockstep across hosts: the placement of robots must not change a result, so before the
+    /// controller runs at tick k this robot waits until it holds the beacon of tick k−1 of
+    /// every neighbour it listens to that answered tick k−1 (`frame.answered`) — on one host
+    /// they are in shared memory before the world sends tick k; from another host they cross
+    /// the tunnel on their own. Bounded by `cross_wait`, so a lost beacon delays, never hangs.
+    fn await_cross_host_beacons(&mut self, frame: &SenseFrame) {
+        let k = frame.tick;
+        if k == 0 {
+            return;
+        }
+        let missing = |s: &Shell| {
+            (0..s.links.len()).any(|j| {
+                s.cross[j]
+                    && bits::get(&frame.answered, j)
+                    && s.links[j].as_ref().is_some_and(|l| {
+                        k >= l.since_tick + 3 && l.newest.is_none_or(|t| t < k - 1)
+                    })
+            })
+        };
+        if !missing(self) {
+            return;
+        }
+        let deadline = Instant::now() + self.cross_wait;
+        while missing(self) && Instant::now() < deadline {
+            // Nothing else can wake this robot within a lockstep tick (the next sense frame
+            // waits for its command), so the sense listener serves as a short timed wait.
+            let _ = self
+                .sense_wake
+                .timed_wait(|_| {}, Duration::from_micros(200));
+            self.drain_beacons();
+        }
+    }
+
+    /// The echo the next beacon carries: the next cross-host neighbour (round robin) with a
+    /// beacon not yet echoed.
+    fn next_echo(&mut self, now: u64) -> (u32, u64, u64) {
+        let n = self.echo_due.len();
+        for step in 0..n {
+            let j = (self.echo_next + step) % n;
+            if let Some((stamp, got)) = self.echo_due[j].take() {
+                self.echo_next = (j + 1) % n;
+                return (j as u32, stamp, now.saturating_sub(got));
+            }
+        }
+        (NO_ECHO, 0, 0)
     }
 
     fn drain_beacons(&mut self) {
         for j in 0..self.links.len() {
-            let Some(link) = &self.links[j] else { continue };
+            let Some(link) = &mut self.links[j] else {
+                continue;
+            };
             loop {
                 let b = match link.sub.receive() {
                     Ok(Some(s)) => *s.payload(),
@@ -464,14 +548,28 @@ impl Shell {
                     }
                 };
                 let now = monotonic_ns();
-                if b.validate(j as u32).is_err() || b.stamp_ns > now {
+                if b.validate(j as u32).is_err() || (!self.cross[j] && b.stamp_ns > now) {
                     self.rejected += 1;
                     continue;
                 }
-                let lat = now - b.stamp_ns;
-                self.stats.hist[latency::bucket(lat)] += 1;
-                self.stats.max_ns = self.stats.max_ns.max(lat);
+                link.newest = Some(link.newest.map_or(b.tick, |t| t.max(b.tick)));
                 self.stats.received += 1;
+                if self.cross[j] {
+                    // Another host's clock: its stamps say nothing here. Half the round trip of
+                    // this robot's own beacon, echoed back, is the latency (SPEC §8).
+                    self.echo_due[j] = Some((b.stamp_ns, now));
+                    if b.echo_to == self.me && b.echo_stamp_ns <= now {
+                        let rtt = (now - b.echo_stamp_ns).saturating_sub(b.echo_hold_ns);
+                        let half = rtt / 2;
+                        self.stats.cross_hist[latency::bucket(half)] += 1;
+                        self.stats.cross_max_ns = self.stats.cross_max_ns.max(half);
+                        self.stats.cross_received += 1;
+                    }
+                } else {
+                    let lat = now - b.stamp_ns;
+                    self.stats.hist[latency::bucket(lat)] += 1;
+                    self.stats.max_ns = self.stats.max_ns.max(lat);
+                }
                 self.inbox.store(j, &b);
             }
         }

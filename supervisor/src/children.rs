@@ -20,6 +20,8 @@ pub enum Role {
     Robot(u32),
     /// A whole `fleet run` of a sweep, for this seed.
     Run(u64),
+    /// The run's tunnel to the other hosts (`fleet-tunnel`).
+    Tunnel,
 }
 
 impl std::fmt::Display for Role {
@@ -28,6 +30,7 @@ impl std::fmt::Display for Role {
             Role::World => f.write_str("world"),
             Role::Robot(i) => write!(f, "robot {i}"),
             Role::Run(seed) => write!(f, "run of seed {seed}"),
+            Role::Tunnel => f.write_str("tunnel"),
         }
     }
 }
@@ -52,6 +55,14 @@ pub fn bin_dir() -> PathBuf {
         .ok()
         .and_then(|p| p.parent().map(Path::to_path_buf))
         .unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// The `fleet-tunnel` binary: `$FLEET_TUNNEL`, else next to the others ([`bin_dir`]).
+pub fn tunnel_bin() -> PathBuf {
+    match std::env::var_os("FLEET_TUNNEL") {
+        Some(p) => PathBuf::from(p),
+        None => bin_dir().join("fleet-tunnel"),
+    }
 }
 
 /// Starts `program` with `args` as a child that dies with the supervisor.

@@ -42,12 +42,32 @@ pub enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Run the robots a run places on this host (`[[hosts]]`, `fleet run --host`), on the
+    /// supervisor's behalf: start this on each other host.
+    Agent(AgentArgs),
     /// Benchmarks that print numbers: latency, scale, the hot path.
     Bench {
         /// Which benchmark.
         #[command(subcommand)]
         command: crate::bench::BenchCmd,
     },
+}
+
+/// `fleet agent`.
+#[derive(Debug, clap::Args)]
+pub struct AgentArgs {
+    /// The home host's tunnel endpoint, as `fleet run` printed it, e.g. tcp/10.0.0.1:7447.
+    #[arg(long)]
+    pub connect: String,
+    /// The run to join (`fleet run` prints it; fix it with `fleet run --run-id`).
+    #[arg(long)]
+    pub run: String,
+    /// This host's name in the run (a `[[hosts]]` name or a `--host NAME=...`).
+    #[arg(long)]
+    pub host: String,
+    /// Seconds to wait for the supervisor before giving up.
+    #[arg(long, default_value_t = 120.0)]
+    pub join_timeout: f64,
 }
 
 /// `fleet scenario ...`.
@@ -132,6 +152,14 @@ pub struct RunArgs {
     /// arguments): run your own robot implementation, or a test fixture.
     #[arg(long, value_name = "ID=PROGRAM")]
     pub robot_program: Vec<String>,
+    /// Run robots on another host (repeatable): `--host b=4,5,6` places robots 4 to 6 on host
+    /// `b`, where `fleet agent --host b` runs them. Overrides `[[hosts]]`.
+    #[arg(long, value_name = "NAME=IDS")]
+    pub host: Vec<String>,
+    /// The Zenoh endpoint this host's tunnel listens on for the other hosts' agents, when the
+    /// run spans hosts.
+    #[arg(long, value_name = "ENDPOINT", default_value = "tcp/127.0.0.1:7447")]
+    pub listen: String,
 }
 
 /// `fleet sweep`.

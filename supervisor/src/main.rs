@@ -1,11 +1,13 @@
 //! `fleet`: the supervisor. Exit codes: 0 the run completed (or the command succeeded),
 //! 1 the run failed (a required process died, the fleet could not start), 2 bad input.
 
+mod agent;
 mod bench;
 mod children;
 mod cleanup;
 mod cli;
 mod events;
+mod hosts;
 mod live;
 mod metrics;
 mod plot;
@@ -66,6 +68,7 @@ fn main() -> ExitCode {
             print_schema(json);
             ExitCode::SUCCESS
         }
+        Cmd::Agent(a) => cmd_agent(a),
         Cmd::Bench { command } => match bench::run(command) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
@@ -239,6 +242,9 @@ fn cmd_run(a: RunArgs) -> ExitCode {
     if let Err(code) = add_fault_flags(&mut scenario, &a) {
         return code;
     }
+    if let Err(code) = add_host_flags(&mut scenario, &a.host) {
+        return code;
+    }
     let mut robot_programs = Vec::new();
     for spec in &a.robot_program {
         let parsed = spec.split_once('=').and_then(|(id, p)| {
@@ -268,6 +274,7 @@ fn cmd_run(a: RunArgs) -> ExitCode {
         quiet: a.quiet,
         robot_programs,
         record: !a.no_record,
+        listen: a.listen.clone(),
     };
     let plots = !a.no_plots && !a.no_record;
     let extra = record::RecordOptions {
@@ -289,6 +296,95 @@ fn cmd_run(a: RunArgs) -> ExitCode {
             ExitCode::from(1)
         }
     }
+}
+
+/// `fleet agent`.
+fn cmd_agent(a: cli::AgentArgs) -> ExitCode {
+    let run = match RunId::new(&a.run) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: --run {}: {e}", a.run);
+            return ExitCode::from(BAD_INPUT);
+        }
+    };
+    let host = match ipc_types::ids::HostName::new(&a.host) {
+        Ok(h) => h,
+        Err(e) => {
+            eprintln!(
+                "error: --host {}: {e} (lowercase letters, digits and '-', at most 16)",
+                a.host
+            );
+            return ExitCode::from(BAD_INPUT);
+        }
+    };
+    if !(a.join_timeout.is_finite() && a.join_timeout > 0.0) {
+        eprintln!("error: --join-timeout must be a positive number of seconds");
+        return ExitCode::from(BAD_INPUT);
+    }
+    agent::run(&agent::AgentArgs {
+        connect: a.connect,
+        run,
+        host,
+        join_timeout: std::time::Duration::from_secs_f64(a.join_timeout),
+    })
+}
+
+/// Parses `4,5,6` or `4-6` (or a mix: `0,2-3`) into robot ids.
+fn parse_ids(text: &str) -> Option<Vec<u32>> {
+    let mut out = Vec::new();
+    for part in text.split(',') {
+        let part = part.trim();
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b) = (a.trim().parse::<u32>().ok()?, b.trim().parse::<u32>().ok()?);
+                if a > b {
+                    return None;
+                }
+                out.extend(a..=b);
+            }
+            None => out.push(part.parse::<u32>().ok()?),
+        }
+    }
+    Some(out)
+}
+
+/// Applies `--host NAME=IDS` to the scenario's placement and checks it.
+fn add_host_flags(s: &mut Scenario, hosts: &[String]) -> Result<(), ExitCode> {
+    for v in hosts {
+        let parsed = v
+            .split_once('=')
+            .and_then(|(name, ids)| Some((name.trim().to_owned(), parse_ids(ids)?)));
+        let Some((name, ids)) = parsed else {
+            eprintln!("error: --host {v}: expected NAME=IDS, e.g. --host b=4,5,6 or --host b=4-6");
+            return Err(ExitCode::from(BAD_INPUT));
+        };
+        if let Err(e) = ipc_types::ids::HostName::new(&name) {
+            eprintln!(
+                "error: --host {v}: host name {name:?}: {e} (lowercase letters, digits and '-', at most 16)"
+            );
+            return Err(ExitCode::from(BAD_INPUT));
+        }
+        if let Some(bad) = ids.iter().find(|&&i| i >= s.robots.count) {
+            eprintln!(
+                "error: --host {v}: robot {bad} does not exist (the fleet has robots 0 to {})",
+                s.robots.count.saturating_sub(1)
+            );
+            return Err(ExitCode::from(BAD_INPUT));
+        }
+        s.place(&name, &ids);
+    }
+    let problems: Vec<_> = s
+        .problems()
+        .into_iter()
+        .filter(|p| p.path.starts_with("hosts"))
+        .collect();
+    if problems.is_empty() {
+        return Ok(());
+    }
+    for p in &problems {
+        eprintln!("error: --host: {}", p.message);
+    }
+    Err(ExitCode::from(BAD_INPUT))
 }
 
 /// Adds the faults of `--kill`, `--pause` and `--chaos` to the scenario and checks them.

@@ -45,6 +45,7 @@ use serde_json::json;
 use crate::children::{self, ChildProc, Role};
 use crate::cleanup;
 use crate::events::{Event, EventLog};
+use crate::hosts::{HostLink, News};
 use crate::metrics::{Metrics, MetricsSetup};
 use crate::policy::{Decision, Ending, Policy};
 use crate::record::{self, Feed, RecordOptions, Taps};
@@ -64,6 +65,8 @@ pub struct RunOptions {
     pub robot_programs: Vec<(u32, PathBuf)>,
     /// Write `trajectory.csv` (off with `--no-record`, and in `fleet bench scale`).
     pub record: bool,
+    /// The Zenoh endpoint the run's tunnel listens on when robots run on other hosts.
+    pub listen: String,
 }
 
 /// Ticks between acknowledgements of recorded truth frames.
@@ -252,6 +255,43 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
     }
 
     let ports = Ports::open(&run_id, n)?;
+    // Robots on other hosts: their agents' ports, and the tunnel that joins the hosts.
+    let mut hosts = Vec::new();
+    let mut host_of = vec![None; n];
+    for (name, robots) in scenario.remote_hosts() {
+        for &i in &robots {
+            host_of[i as usize] = Some(hosts.len());
+        }
+        hosts.push(HostLink::open(&ports._node, &run_id, name, robots)?);
+    }
+    let tunnel = if hosts.is_empty() {
+        None
+    } else {
+        let t = children::spawn(
+            Role::Tunnel,
+            &children::tunnel_bin(),
+            &[
+                "--run".into(),
+                run_id.to_string(),
+                "--robots".into(),
+                n.to_string(),
+                "--listen".into(),
+                opts.listen.clone(),
+            ],
+        )
+        .context("cannot start the tunnel to the other hosts (build it: cargo build --manifest-path tunnel/Cargo.toml)")?;
+        for h in &hosts {
+            let ids: Vec<String> = h.robots.iter().map(u32::to_string).collect();
+            eprintln!(
+                "fleet: robots {} run on host {}: there, start `fleet agent --connect {} --run {run_id} --host {}`",
+                ids.join(","),
+                h.name,
+                opts.listen,
+                h.name
+            );
+        }
+        Some(t)
+    };
     // The MCAP record and the live view: taps on the per-tick services, opened before anyone
     // starts, and a recorder thread (record/mod.rs).
     let feed = Feed::start(&scenario, &run_id, &out, extra, &text)?;
@@ -289,6 +329,11 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
         log: EventLog::default(),
         robots: vec![RobotState::default(); n],
         kids: Vec::new(),
+        hosts,
+        host_of,
+        tunnel,
+        remote_live: vec![false; n],
+        scenario_text: text.clone(),
         world: None,
         hold: None,
         pending_restarts: Vec::new(),
@@ -330,6 +375,7 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
         EXIT_GRACE
     };
     children::stop_all(&mut s.kids, grace);
+    s.end_hosts(grace);
     // Whatever arrived before the processes ended is still in the buffers.
     s.drain_truth();
     s.drain_taps();
@@ -350,11 +396,31 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
 
     let outcome = s.metrics.outcome();
     let mut lat = Latency::new();
+    let mut cross = Latency::new();
     for reports in &s.stats {
         for r in reports {
             lat.merge(&r.hist, r.max_ns);
+            cross.merge(&r.cross_hist, r.cross_max_ns);
         }
     }
+    let host_records: Vec<summary::HostRecord> = s
+        .hosts
+        .iter()
+        .map(|h| {
+            let (hist, max) = h.rtt();
+            let mut l = Latency::new();
+            l.merge(hist, max);
+            summary::HostRecord {
+                name: h.name.to_string(),
+                robots: h.robots.clone(),
+                lost: h.lost,
+                link: l,
+            }
+        })
+        .collect();
+    let placement: Vec<Option<String>> = (0..n as u32)
+        .map(|i| scenario.host_of(i).map(|h| h.to_string()))
+        .collect();
     let completed = failure.is_none();
     let code = if completed { 0 } else { 1 };
     let wall = s.progress.wall_s();
@@ -374,6 +440,9 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
         restarts: &restarts,
         latency: &lat,
         links: &links,
+        cross_latency: (!host_records.is_empty()).then_some(&cross),
+        hosts: &host_records,
+        placement: &placement,
     };
     let doc = summary::build(&facts, &outcome);
     std::fs::write(
@@ -474,6 +543,15 @@ struct Session<'a> {
     robots: Vec<RobotState>,
     /// Every process ever started (reaped ones included), so nothing is left unwaited.
     kids: Vec<ChildProc>,
+    /// The other hosts of the run, and which host each robot runs on (`None`: here).
+    hosts: Vec<HostLink>,
+    host_of: Vec<Option<usize>>,
+    /// The tunnel to the other hosts.
+    tunnel: Option<ChildProc>,
+    /// Per robot on another host: its agent runs a process of it.
+    remote_live: Vec<bool>,
+    /// The resolved scenario file's text (sent to the agents).
+    scenario_text: String,
     world: Option<usize>,
     hold: Option<Hold>,
     /// Realtime restarts due: (wall instant, robot).
@@ -553,6 +631,18 @@ impl Session<'_> {
     }
 
     fn spawn_robot(&mut self, i: u32, incarnation: u32) -> Result<()> {
+        if let Some(h) = self.host_of[i as usize] {
+            let host = &mut self.hosts[h];
+            if host.lost {
+                anyhow::bail!("host {} is lost; its robots stay dead", host.name);
+            }
+            host.spawn(i, incarnation);
+            self.remote_live[i as usize] = true;
+            let r = &mut self.robots[i as usize];
+            r.exited = None;
+            r.clean_exit = false;
+            return Ok(());
+        }
         let program = self
             .programs
             .iter()
@@ -577,6 +667,133 @@ impl Session<'_> {
         r.clean_exit = false;
         self.kids.push(child);
         Ok(())
+    }
+
+    /// Whether robot `i` has a process (here or on its host).
+    fn robot_live(&self, i: u32) -> bool {
+        match self.host_of[i as usize] {
+            Some(_) => self.remote_live[i as usize],
+            None => self.robot_proc(i).is_some(),
+        }
+    }
+
+    /// Sends `signal` to robot `i`'s process, here or through its host's agent; whether there
+    /// was one.
+    fn signal_robot(&mut self, i: u32, signal: libc::c_int) -> bool {
+        match self.host_of[i as usize] {
+            Some(h) => {
+                if !self.remote_live[i as usize] {
+                    return false;
+                }
+                self.hosts[h].signal(i, signal);
+                true
+            }
+            None => match self.robot_proc(i) {
+                Some(p) => {
+                    p.signal(signal);
+                    true
+                }
+                None => false,
+            },
+        }
+    }
+
+    /// What the agents said: robots that exited there, hosts lost.
+    fn tend_hosts(&mut self) {
+        if self.hosts.is_empty() {
+            return;
+        }
+        let silence = Duration::from_secs_f64(
+            (self.scenario.supervisor.lockstep_timeout_s / 2.0).clamp(0.5, 5.0),
+        );
+        let mut news = Vec::new();
+        for h in 0..self.hosts.len() {
+            news.clear();
+            self.hosts[h].tend(&self.scenario_text, silence, &mut news);
+            for n in news.drain(..) {
+                match n {
+                    News::Exited {
+                        robot,
+                        success,
+                        how,
+                    } => {
+                        if (robot as usize) < self.robots.len()
+                            && self.host_of[robot as usize] == Some(h)
+                        {
+                            self.remote_live[robot as usize] = false;
+                            self.on_robot_exit(robot, success, how);
+                        }
+                    }
+                    News::SpawnFailed { robot } => {
+                        if (robot as usize) < self.robots.len() {
+                            self.remote_live[robot as usize] = false;
+                            self.on_robot_exit(robot, false, "could not be started".into());
+                        }
+                    }
+                    News::Lost => self.host_lost(h),
+                }
+            }
+        }
+        if let Some(t) = &mut self.tunnel {
+            if let Some(status) = t.poll_exit() {
+                if !self.finished_event {
+                    self.failure.get_or_insert(format!(
+                        "the tunnel to the other hosts {}",
+                        children::describe(status)
+                    ));
+                }
+            }
+        }
+    }
+
+    /// Host `h`'s agent fell silent: its robots are dead and stay dead.
+    fn host_lost(&mut self, h: usize) {
+        let name = self.hosts[h].name.to_string();
+        tracing::warn!("host {name}: its agent is silent; its robots are dead");
+        self.event(
+            self.last_tick,
+            "host_lost",
+            None,
+            None,
+            Some(json!({"host": name})),
+        );
+        for i in self.hosts[h].robots.clone() {
+            if self.remote_live[i as usize] {
+                self.remote_live[i as usize] = false;
+                self.on_robot_exit(i, false, format!("lost with host {name}"));
+            }
+            if let Some(hold) = self.hold {
+                if hold.stage == Stage::AwaitRestarted(i) {
+                    self.hold = None;
+                    self.ports.send(CONTROL_RESUME, 0, hold.tick, hold.seq);
+                    self.after_death(i, hold.tick, Ending::Failure, "restart_failed");
+                }
+            }
+        }
+    }
+
+    /// The end: tells every agent, waits (up to `grace`) for their goodbyes, stops the tunnel.
+    fn end_hosts(&mut self, grace: Duration) {
+        for h in &mut self.hosts {
+            if !h.lost {
+                h.end();
+            }
+        }
+        let deadline = Instant::now() + grace;
+        let mut news = Vec::new();
+        while Instant::now() < deadline && self.hosts.iter().any(|h| !h.lost && !h.bye) {
+            let _ = self
+                .ports
+                .wake
+                .timed_wait(|_| {}, Duration::from_millis(10));
+            for h in &mut self.hosts {
+                h.tend(&self.scenario_text, grace, &mut news);
+            }
+        }
+        if let Some(mut t) = self.tunnel.take() {
+            t.signal(libc::SIGTERM);
+            children::stop_all(std::slice::from_mut(&mut t), Duration::from_secs(2));
+        }
     }
 
     /// The live process of robot `i`, if any.
@@ -611,6 +828,7 @@ impl Session<'_> {
             self.drain_taps();
             self.drain_stats();
             self.reap();
+            self.tend_hosts();
             if self.realtime() {
                 self.realtime_faults();
             }
@@ -631,7 +849,7 @@ impl Session<'_> {
                 last_resend = Instant::now();
                 for i in 0..self.robots.len() as u32 {
                     let r = &self.robots[i as usize];
-                    if r.exited.is_some() && !r.dead && self.robot_proc(i).is_none() {
+                    if r.exited.is_some() && !r.dead && !self.robot_live(i) {
                         self.ports.send(CONTROL_ROBOT_DIED, i, 0, 0);
                     }
                 }
@@ -663,34 +881,42 @@ impl Session<'_> {
                         format!("the world process {how}")
                     });
                 }
-                Role::World | Role::Run(_) => {}
-                Role::Robot(i) => {
-                    if self.finished_event {
-                        continue;
-                    }
-                    let r = &mut self.robots[i as usize];
-                    r.exited = Some(how.clone());
-                    r.clean_exit = status.success();
-                    // A robot exits 0 when the world told it to stop: at the end of the run,
-                    // which this loop may not have heard of yet. Should a robot program exit 0
-                    // mid-run, the world finds its node gone within a fraction of a second.
-                    if status.success() {
-                        continue;
-                    }
-                    if r.killed_by.is_none() {
-                        tracing::warn!("robot {i} {how}");
-                    }
-                    self.ports.send(CONTROL_ROBOT_DIED, i, 0, 0);
-                    // A restarted process that dies before it connected leaves the world
-                    // nothing to see: count it as a failed restart and let the policy decide.
-                    if let Some(h) = self.hold {
-                        if h.stage == Stage::AwaitRestarted(i) {
-                            self.hold = None;
-                            self.ports.send(CONTROL_RESUME, 0, h.tick, h.seq);
-                            self.after_death(i, h.tick, Ending::Failure, "restart_failed");
-                        }
-                    }
-                }
+                Role::World | Role::Run(_) | Role::Tunnel => {}
+                Role::Robot(i) => self.on_robot_exit(i, status.success(), how),
+            }
+        }
+    }
+
+    /// Robot `i`'s process ended (here, or on its host as its agent reports).
+    fn on_robot_exit(&mut self, i: u32, success: bool, how: String) {
+        if self.finished_event {
+            return;
+        }
+        let remote = self.host_of[i as usize].is_some();
+        let r = &mut self.robots[i as usize];
+        r.exited = Some(how.clone());
+        r.clean_exit = success;
+        // A robot exits 0 when the world told it to stop: at the end of the run, which this
+        // loop may not have heard of yet. Should a robot program exit 0 mid-run, the world
+        // finds its node gone within a fraction of a second (on this host; on another, the
+        // lockstep timeout or the realtime silence finds it).
+        if success && !remote {
+            return;
+        }
+        if r.killed_by.is_none() && !success {
+            tracing::warn!("robot {i} {how}");
+        }
+        if success {
+            return;
+        }
+        self.ports.send(CONTROL_ROBOT_DIED, i, 0, 0);
+        // A restarted process that dies before it connected leaves the world nothing to see:
+        // count it as a failed restart and let the policy decide.
+        if let Some(h) = self.hold {
+            if h.stage == Stage::AwaitRestarted(i) {
+                self.hold = None;
+                self.ports.send(CONTROL_RESUME, 0, h.tick, h.seq);
+                self.after_death(i, h.tick, Ending::Failure, "restart_failed");
             }
         }
     }
@@ -738,9 +964,7 @@ impl Session<'_> {
                 // A robot the world gave up on whose process still lives is hung: kill it, so
                 // that it stays where it stopped, as the world already assumes.
                 if ev.detail != DEATH_EXITED {
-                    if let Some(p) = self.robot_proc(i) {
-                        p.signal(libc::SIGKILL);
-                    }
+                    self.signal_robot(i, libc::SIGKILL);
                 }
                 let rec = match injected {
                     Some(f) => {
@@ -881,16 +1105,14 @@ impl Session<'_> {
             }
             HOLD_PAUSE => {
                 self.event(tick, "pause", Some(i), fault, None);
-                if let Some(p) = self.robot_proc(i) {
-                    p.signal(libc::SIGSTOP);
+                if self.signal_robot(i, libc::SIGSTOP) {
                     self.ports.send(CONTROL_PAUSED, i, tick, 0);
                 }
                 resume(self);
             }
             HOLD_CONTINUE => {
                 self.event(tick, "continue", Some(i), fault, None);
-                if let Some(p) = self.robot_proc(i) {
-                    p.signal(libc::SIGCONT);
+                if self.signal_robot(i, libc::SIGCONT) {
                     self.ports.send(CONTROL_CONTINUED, i, tick, 0);
                 }
                 resume(self);
@@ -921,6 +1143,17 @@ impl Session<'_> {
     /// SIGKILLs robot `i`'s process and reaps it; tells the world. Returns whether there was
     /// a process to kill.
     fn kill_robot(&mut self, i: u32, fault: Option<usize>) -> bool {
+        if self.host_of[i as usize].is_some() {
+            if self.robots[i as usize].dead || !self.remote_live[i as usize] {
+                return false;
+            }
+            let r = &mut self.robots[i as usize];
+            r.killed_by = fault;
+            r.killed_at = Some(Instant::now());
+            self.signal_robot(i, libc::SIGKILL);
+            self.ports.send(CONTROL_ROBOT_DIED, i, 0, 0);
+            return true;
+        }
         let Some(idx) = self
             .kids
             .iter()
@@ -957,7 +1190,23 @@ impl Session<'_> {
         if self.finished_event {
             return;
         }
-        match self.policy.decide(i, t_s, ending, planned) {
+        let lost_host = self.host_of[i as usize].filter(|&h| self.hosts[h].lost);
+        let decision = self.policy.decide(i, t_s, ending, planned);
+        let decision = match (decision, lost_host) {
+            (Decision::Restart { .. }, Some(h)) => {
+                let name = self.hosts[h].name.to_string();
+                self.event(
+                    tick,
+                    "gave_up",
+                    Some(i),
+                    None,
+                    Some(json!(format!("host {name} is lost"))),
+                );
+                Decision::Stay
+            }
+            (d, _) => d,
+        };
+        match decision {
             Decision::Required => {
                 self.failure = Some(format!("required robot {i} died"));
             }
@@ -1030,15 +1279,13 @@ impl Session<'_> {
                 }
                 Action::Pause { robot } => {
                     self.event(tick, "pause", Some(robot), Some(a.fault), None);
-                    if let Some(p) = self.robot_proc(robot) {
-                        p.signal(libc::SIGSTOP);
+                    if self.signal_robot(robot, libc::SIGSTOP) {
                         self.ports.send(CONTROL_PAUSED, robot, tick, 0);
                     }
                 }
                 Action::Continue { robot } => {
                     self.event(tick, "continue", Some(robot), Some(a.fault), None);
-                    if let Some(p) = self.robot_proc(robot) {
-                        p.signal(libc::SIGCONT);
+                    if self.signal_robot(robot, libc::SIGCONT) {
                         self.ports.send(CONTROL_CONTINUED, robot, tick, 0);
                     }
                 }

@@ -157,6 +157,26 @@ pub struct RunFacts<'a> {
     pub latency: &'a Latency,
     /// Per-link statistics.
     pub links: &'a [LinkRecord],
+    /// Cross-host beacon latency (half the round trip of echoed beacons), when the run spans
+    /// hosts.
+    pub cross_latency: Option<&'a Latency>,
+    /// The other hosts.
+    pub hosts: &'a [HostRecord],
+    /// Per robot: the host it ran on (`None`: home).
+    pub placement: &'a [Option<String>],
+}
+
+/// One other host of a run.
+#[derive(Debug, Clone)]
+pub struct HostRecord {
+    /// Its name.
+    pub name: String,
+    /// The robots it ran.
+    pub robots: Vec<u32>,
+    /// Whether its agent fell silent during the run.
+    pub lost: bool,
+    /// The supervisor ⇄ agent link's latency: half the heartbeat round trip.
+    pub link: Latency,
 }
 
 fn num(v: Option<f64>) -> Value {
@@ -166,9 +186,12 @@ fn num(v: Option<f64>) -> Value {
     }
 }
 
-fn link_json(l: &LinkRecord) -> Value {
+fn link_json(l: &LinkRecord, placement: &[Option<String>]) -> Value {
     let q = |v: u64| (l.received > 0).then_some(v);
+    let host = |i: u32| placement.get(i as usize).cloned().flatten();
+    let cross = host(l.from) != host(l.to);
     json!({
+        "cross_host": cross,
         "from": l.from,
         "to": l.to,
         "sent": l.sent,
@@ -176,7 +199,12 @@ fn link_json(l: &LinkRecord) -> Value {
         "delivered": l.delivered,
         "dropped": l.dropped,
         "duplicated": l.duplicated,
-        "latency_ns": {"p50": q(l.p50_ns), "p99": q(l.p99_ns), "max": q(l.max_ns)},
+        // Across hosts the publish stamp is another clock's: see `latency_cross_host_ns`.
+        "latency_ns": if cross {
+            json!({"p50": null, "p99": null, "max": null})
+        } else {
+            json!({"p50": q(l.p50_ns), "p99": q(l.p99_ns), "max": q(l.max_ns)})
+        },
     })
 }
 
@@ -209,6 +237,7 @@ pub fn build(f: &RunFacts<'_>, o: &Outcome) -> Value {
         .map(|(i, r)| {
             json!({
                 "id": i,
+                "host": f.placement.get(i).cloned().flatten(),
                 "honest": !s.is_byzantine(i as u32),
                 "alive": r.alive,
                 "reached": r.reached,
@@ -219,8 +248,20 @@ pub fn build(f: &RunFacts<'_>, o: &Outcome) -> Value {
             })
         })
         .collect();
-    let links: Vec<Value> = f.links.iter().map(link_json).collect();
-    json!({
+    let links: Vec<Value> = f.links.iter().map(|l| link_json(l, f.placement)).collect();
+    let hosts: Vec<Value> = f
+        .hosts
+        .iter()
+        .map(|h| {
+            json!({
+                "name": h.name,
+                "robots": h.robots,
+                "lost": h.lost,
+                "link_latency_ns": h.link.to_json(),
+            })
+        })
+        .collect();
+    let mut doc = json!({
         "scenario": s.name,
         "run_id": f.run_id,
         "seed": s.seed,
@@ -251,5 +292,12 @@ pub fn build(f: &RunFacts<'_>, o: &Outcome) -> Value {
         "faults": faults,
         "per_robot": per_robot,
         "links": links,
-    })
+    });
+    if let Some(cross) = f.cross_latency {
+        let mut c = cross.to_json();
+        c["method"] = json!("half the round trip of beacons echoed by robots on another host");
+        doc["latency_cross_host_ns"] = c;
+        doc["hosts"] = json!(hosts);
+    }
+    doc
 }

@@ -21,3 +21,5 @@ mod fixtures;
 mod mcap;
 // fleet run --live: a Foxglove WebSocket client sees the channels and the robots moving.
 mod live;
+// Two hosts on one machine: two iceoryx2 prefixes joined by the run's Zenoh tunnel, an agent.
+mod multihost;

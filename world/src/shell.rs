@@ -19,7 +19,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use ipc_types::bits::RobotBits;
+use ipc_types::bits::{self, RobotBits};
 use ipc_types::clock::monotonic_ns;
 use ipc_types::faults::{self, Action, Scheduled};
 use ipc_types::ids::{RobotId, RunId};
@@ -111,6 +111,13 @@ struct Shell {
     holding: bool,
     /// Lockstep: robots that died outside a hold during the current tick.
     unplanned: Vec<u32>,
+    /// Lockstep: the robots whose command of the previous tick was applied (sent to every
+    /// robot in its sense frame, see `SenseFrame::answered`).
+    prev_answered: RobotBits,
+    /// Robots on another host than the world: their iceoryx2 nodes are not visible here
+    /// (the tunnel carries no node state), so only the lockstep timeout, the realtime silence
+    /// and the supervisor's reports (agent heartbeats) tell of their death.
+    remote: Vec<bool>,
 }
 
 /// A seam for benchmarks and test fixtures around the world's loop (`fleet bench alloc`
@@ -244,6 +251,10 @@ impl Shell {
             resumed_seq: 0,
             holding: false,
             unplanned: Vec::new(),
+            prev_answered: bits::EMPTY,
+            remote: (0..n as u32)
+                .map(|i| scenario.host_of(i).is_some())
+                .collect(),
             scenario,
         })
     }
@@ -438,6 +449,7 @@ impl Shell {
         let mut frame = SenseFrame::zeroed(i as u32);
         self.sim.sense(i, &mut frame);
         frame.flags = flags;
+        frame.answered = self.prev_answered;
         let port = &self.robots[i];
         if let Ok(sample) = port.sense.loan_uninit() {
             frame.stamp_ns = monotonic_ns();
@@ -494,6 +506,14 @@ impl Shell {
         for k in 0..ticks {
             hooks.before_tick(k);
             self.faults_at(k)?;
+            self.prev_answered = bits::EMPTY;
+            if k > 0 {
+                for i in 0..n {
+                    if self.answered[i] == Some(k - 1) {
+                        bits::set(&mut self.prev_answered, i, true);
+                    }
+                }
+            }
             for i in 0..n {
                 pending[i] = self.sim.is_alive(i) && !self.paused[i];
                 if pending[i] {
@@ -712,7 +732,7 @@ impl Shell {
             CallbackProgression::Continue
         });
         (0..which.len())
-            .filter(|&i| which[i] && !alive[i])
+            .filter(|&i| which[i] && !alive[i] && !self.remote[i])
             .collect()
     }
 

@@ -91,6 +91,7 @@ fn real_run(scenario: &Scenario, dir: &Path, record: bool) -> Result<RealRun> {
         quiet: true,
         robot_programs: Vec::new(),
         record,
+        listen: "tcp/127.0.0.1:7447".into(),
     };
     let end = run::run(scenario, &opts);
     let peaks = sampler.finish();

@@ -1,0 +1,159 @@
+//! `fleet-tunnel`: the bridge between the hosts of one run — iceoryx2's link tunnel over Zenoh
+//! (`iceoryx2-link-tunnel` with the Zenoh carrier, 0.10), embedded the way upstream's
+//! `iox2-link-tunnel-zenoh` embeds it, restricted to the run's own services.
+//!
+//! ```text
+//! fleet-tunnel --run <id> [--host <name>] --robots <n> (--listen <endpoint> | --connect <endpoint>)…
+//! ```
+//!
+//! It joins the iceoryx2 system of the run's part on this host (the prefix
+//! `ipc_types::services::prefix(run, host)`, with the fleet's `Config`, so that every service the
+//! tunnel mirrors is created with the fleet's per-service limits), opens a Zenoh peer session
+//! on the given endpoints only (multicast and gossip scouting off), and bridges every
+//! publish-subscribe and event service whose name matches `fleet/<run>/*`. Nothing else crosses:
+//! the tunnel 0.10 carries neither blackboards nor request-response nor node liveness.
+//!
+//! It stops on SIGTERM/SIGINT, and when its parent (the supervisor or the agent that started it)
+//! is gone. Upstream marks the link a prototype that trusts the joined systems and the network
+//! between them (docs/multihost.md).
+
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use clap::Parser;
+use iceoryx2::prelude::*;
+use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
+use iceoryx2_link::Link;
+use iceoryx2_link_backend::AllowList;
+use iceoryx2_link_tunnel::Tunnel;
+use ipc_types::ids::{HostName, RunId};
+use ipc_types::services;
+
+/// The tunnel between the hosts of one fleet run.
+#[derive(Debug, Parser)]
+#[command(name = "fleet-tunnel")]
+struct Cli {
+    /// The run whose services are bridged (only `fleet/<run>/*`).
+    #[arg(long)]
+    run: RunId,
+    /// This host's name in the run; omitted on the host that runs the world and the supervisor.
+    #[arg(long)]
+    host: Option<HostName>,
+    /// The run's fleet size (sets the per-service limits of mirrored services).
+    #[arg(long)]
+    robots: usize,
+    /// Zenoh endpoint to listen on, e.g. `tcp/127.0.0.1:7447` (repeatable).
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Zenoh endpoint to connect to, e.g. `tcp/10.0.0.1:7447` (repeatable).
+    #[arg(long)]
+    connect: Vec<String>,
+    /// Polling period for discovery and propagation, ms; the tunnel also wakes whenever the
+    /// peer has sent something.
+    #[arg(long, default_value_t = 1)]
+    poll_ms: u64,
+}
+
+static TERMINATE: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    TERMINATE.store(true, Ordering::Relaxed);
+}
+
+fn install_handlers() {
+    for sig in [libc::SIGTERM, libc::SIGINT] {
+        // SAFETY: the handler only stores to an atomic; the struct is fully initialised.
+        unsafe {
+            let mut sa: libc::sigaction = core::mem::zeroed();
+            sa.sa_sigaction = on_signal as *const () as usize;
+            libc::sigemptyset(&mut sa.sa_mask);
+            libc::sigaction(sig, &sa, core::ptr::null_mut());
+        }
+    }
+}
+
+fn parent_pid() -> i32 {
+    // SAFETY: getppid has no preconditions.
+    unsafe { libc::getppid() }
+}
+
+fn json_list(items: &[String]) -> String {
+    let quoted: Vec<String> = items.iter().map(|e| format!("{e:?}")).collect();
+    format!("[{}]", quoted.join(","))
+}
+
+fn zenoh_config(cli: &Cli) -> anyhow::Result<zenoh::Config> {
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
+        c.insert_json5(k, v)
+            .map_err(|e| anyhow::anyhow!("zenoh config {k} = {v}: {e}"))
+    };
+    set(&mut c, "mode", "\"peer\"")?;
+    set(&mut c, "scouting/multicast/enabled", "false")?;
+    set(&mut c, "scouting/gossip/enabled", "false")?;
+    set(&mut c, "listen/endpoints", &json_list(&cli.listen))?;
+    set(&mut c, "connect/endpoints", &json_list(&cli.connect))?;
+    // Keep trying the peer for as long as the tunnel lives (the other host may start later).
+    set(&mut c, "connect/timeout_ms", "-1")?;
+    set(&mut c, "connect/exit_on_failure", "false")?;
+    set(&mut c, "listen/exit_on_failure", "true")?;
+    Ok(c)
+}
+
+type ZenohTunnel = Link<ipc::Service, Tunnel<ZenohCarrier>>;
+
+fn run(cli: &Cli) -> anyhow::Result<()> {
+    let cfg = services::config(&cli.run, cli.host.as_ref(), cli.robots);
+    let node = NodeBuilder::new()
+        .name(&services::tunnel_node_name(&cli.run))
+        .config(&cfg)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("cannot create the tunnel's node: {e:?}"))?;
+    let carrier = ZenohCarrier::create(zenoh_config(cli)?)
+        .map_err(|e| anyhow::anyhow!("cannot open the zenoh session: {e:?}"))?;
+    let allow = AllowList::new(&[services::run_pattern(&cli.run)]);
+    let mut tunnel: ZenohTunnel = Link::new(node, Tunnel::new(carrier, &cfg))
+        .with_filter(move |name: &ServiceName| allow.admits(name.as_str()));
+    let wake = tunnel
+        .listener()
+        .map_err(|e| anyhow::anyhow!("cannot create the tunnel's wake listener: {e:?}"))?;
+    let parent = parent_pid();
+    let poll = Duration::from_millis(cli.poll_ms.max(1));
+    while !TERMINATE.load(Ordering::Relaxed) && parent_pid() == parent {
+        if let Err(e) = tunnel.discover() {
+            tracing_warn(&format!("discovery failed: {e}"));
+        }
+        if let Err(e) = tunnel.propagate() {
+            tracing_warn(&format!("propagation failed: {e}"));
+        }
+        // Woken at once when the peer sent something; else after one polling period, to see
+        // what the local processes published.
+        let _ = wake.timed_wait(|_| {}, poll);
+    }
+    Ok(())
+}
+
+fn tracing_warn(msg: &str) {
+    if std::env::var_os("FLEET_TUNNEL_VERBOSE").is_some() {
+        eprintln!("fleet-tunnel: {msg}");
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    install_handlers();
+    set_log_level_from_env_or(LogLevel::Error);
+    if cli.listen.is_empty() && cli.connect.is_empty() {
+        eprintln!("fleet-tunnel: give --listen or --connect (or both)");
+        return ExitCode::from(2);
+    }
+    match run(&cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("fleet-tunnel: run {}: {e:#}", cli.run);
+            ExitCode::from(1)
+        }
+    }
+}
