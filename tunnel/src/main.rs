@@ -101,10 +101,35 @@ fn zenoh_config(cli: &Cli) -> anyhow::Result<zenoh::Config> {
     Ok(c)
 }
 
+/// The tunnel 0.10 creates every mirror (a service the peer offers and this host does not have
+/// yet) with the *defaults* of its `Config`, not the original's settings. A fleet process that
+/// opens the mirror afterwards asks for its own settings (`services::pubsub`): at least its
+/// buffer, two borrowed samples, safe overflow. So the defaults here are what every per-robot
+/// fleet service asks for (the agent and recorder services are created by their owners before
+/// the tunnel starts, on their own host).
+fn mirror_config(mut cfg: iceoryx2::config::Config) -> iceoryx2::config::Config {
+    let ps = &mut cfg.defaults.publish_subscribe;
+    let buffer = [
+        services::SENSE_QOS,
+        services::CMD_QOS,
+        services::BEACON_QOS,
+        services::STATS_QOS,
+        services::LINKS_QOS,
+    ]
+    .iter()
+    .map(|q| q.buffer)
+    .max()
+    .unwrap_or(4);
+    ps.subscriber_max_buffer_size = ps.subscriber_max_buffer_size.max(buffer);
+    ps.subscriber_max_borrowed_samples = ps.subscriber_max_borrowed_samples.max(2);
+    ps.enable_safe_overflow = true;
+    cfg
+}
+
 type ZenohTunnel = Link<ipc::Service, Tunnel<ZenohCarrier>>;
 
 fn run(cli: &Cli) -> anyhow::Result<()> {
-    let cfg = services::config(&cli.run, cli.host.as_ref(), cli.robots);
+    let cfg = mirror_config(services::config(&cli.run, cli.host.as_ref(), cli.robots));
     let node = NodeBuilder::new()
         .name(&services::tunnel_node_name(&cli.run))
         .config(&cfg)
