@@ -91,7 +91,28 @@ pub fn fleet_prefixes() -> BTreeSet<String> {
             }
         }
     }
+    // Node directories are named by node id; a process killed while it created its node
+    // (e.g. a robot that dies with its SIGKILLed agent) can leave only a `.details` file there.
+    for dir in all_node_dirs() {
+        for name in file_names(&dir) {
+            if let Some((prefix, _)) = services::parse_prefix(&name) {
+                out.insert(prefix);
+            }
+        }
+    }
     out
+}
+
+/// Every directory under /tmp/iceoryx2/nodes.
+fn all_node_dirs() -> Vec<PathBuf> {
+    fs::read_dir(Path::new(IOX_DIR).join("nodes"))
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .map(|e| e.path())
+                .filter(|p| p.is_dir())
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 fn file_names(dir: &Path) -> Vec<String> {
@@ -183,6 +204,19 @@ pub fn remove_prefix(prefix: &str) -> Option<usize> {
             }
         }
         let _ = fs::remove_dir(&dir);
+    }
+    // And what half-created nodes of the prefix left in directories iceoryx2 does not list.
+    for dir in all_node_dirs() {
+        let mut removed = false;
+        for name in file_names(&dir) {
+            if name.starts_with(prefix) && fs::remove_file(dir.join(&name)).is_ok() {
+                files += 1;
+                removed = true;
+            }
+        }
+        if removed {
+            let _ = fs::remove_dir(&dir);
+        }
     }
     let _ = fs::remove_file(lock_dir().join(format!("{prefix}lock")));
     Some(files)
