@@ -19,7 +19,7 @@
 
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use clap::Parser;
 use iceoryx2::prelude::*;
@@ -53,6 +53,9 @@ struct Cli {
     /// peer has sent something.
     #[arg(long, default_value_t = 1)]
     poll_ms: u64,
+    /// Period of service discovery (new and gone services on either side), ms.
+    #[arg(long, default_value_t = 50)]
+    discover_ms: u64,
 }
 
 static TERMINATE: AtomicBool = AtomicBool::new(false);
@@ -146,9 +149,16 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("cannot create the tunnel's wake listener: {e:?}"))?;
     let parent = parent_pid();
     let poll = Duration::from_millis(cli.poll_ms.max(1));
+    // Discovery lists every service of the machine's iceoryx2 root (all runs, all prefixes):
+    // far dearer than propagation, so it runs every `discover_ms`, propagation at every wake.
+    let discover_every = Duration::from_millis(cli.discover_ms.max(1));
+    let mut last_discovery: Option<Instant> = None;
     while !TERMINATE.load(Ordering::Relaxed) && parent_pid() == parent {
-        if let Err(e) = tunnel.discover() {
-            tracing_warn(&format!("discovery failed: {e}"));
+        if last_discovery.is_none_or(|t| t.elapsed() >= discover_every) {
+            if let Err(e) = tunnel.discover() {
+                tracing_warn(&format!("discovery failed: {e}"));
+            }
+            last_discovery = Some(Instant::now());
         }
         if let Err(e) = tunnel.propagate() {
             tracing_warn(&format!("propagation failed: {e}"));
