@@ -64,6 +64,15 @@ pub fn parse_prefix(file_name: &str) -> Option<(String, RunId)> {
     Some((format!("{PREFIX_HEAD}{token}_"), run))
 }
 
+/// iceoryx2's root directory for the fleet's runs: service and node files, port tags and
+/// event sockets (`services/`, `nodes/`). iceoryx2's default is `/tmp/iceoryx2/`, which on
+/// most machines is a disk file system: there every port a robot opened (a beacon
+/// subscription when a neighbour comes near) created and `fsync`ed two tag files, and a
+/// moving 64-robot fleet spent much of each tick in ext4's inode allocator. On tmpfs those
+/// files cost a page each and `fsync` nothing (docs/benchmarks.md). Outside tools (`iox2`,
+/// the Python client) attach with this root and the run's prefix.
+pub const IOX_ROOT: &str = "/dev/shm/iceoryx2/";
+
 /// The iceoryx2 configuration of a run: its own prefix, per-service limits raised to the
 /// fleet's size (iceoryx2's defaults allow 8 subscribers, 2 publishers and 20 nodes), and
 /// iceoryx2's automatic dead-node scans turned off.
@@ -84,11 +93,19 @@ pub fn config(run: &RunId, host: Option<&HostName>, robots: usize) -> Config {
 pub fn config_for_prefix(prefix: &str, robots: usize) -> Config {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(prefix.as_bytes()).expect("fleet prefixes are file names");
+    cfg.global.set_root_path(
+        &iceoryx2::prelude::Path::new(IOX_ROOT.as_bytes()).expect("an absolute path"),
+    );
     let limits = Limits::new(robots);
     let ps = &mut cfg.defaults.publish_subscribe;
     ps.max_subscribers = limits.subscribers;
     ps.max_publishers = limits.publishers;
     ps.max_nodes = limits.nodes;
+    // A subscriber keeps a slot for each publisher that has gone while samples of it are
+    // still unread; iceoryx2's default of 128 such slots (each a full connection record) made
+    // creating one beacon subscription cost 0.39 ms, most of it zeroing them. A fleet
+    // service has at most `publishers` publishers, so that many slots are enough.
+    ps.subscriber_expired_connection_buffer = limits.publishers;
     let ev = &mut cfg.defaults.event;
     ev.max_listeners = limits.listeners;
     ev.max_notifiers = limits.notifiers;

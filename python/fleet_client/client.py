@@ -80,6 +80,8 @@ class BeaconMsg:
 def _config(schema: Schema, run_id: str) -> "iox2.Config":
     cfg = iox2.config.default()
     cfg.global_cfg.prefix = iox2.FileName.new(schema.prefix(run_id))
+    # The fleet keeps iceoryx2's root on tmpfs (ipc_types::services::IOX_ROOT).
+    cfg.global_cfg.root_path = iox2.Path.new(schema.iceoryx2_root)
     # As the fleet's own processes (ipc_types::services::config): no automatic dead-node scans,
     # which would touch the run's other nodes; the supervisor cleans its run up.
     cfg.global_cfg.node.cleanup_dead_nodes_on_creation = False

@@ -92,6 +92,7 @@ class Schema:
         self.version: int = doc["schema_version"]
         self.max_robots: int = doc["max_robots"]
         self.prefix_pattern: str = doc.get("prefix", "fleet_<run>_")
+        self.iceoryx2_root: str = doc.get("iceoryx2_root", "/tmp/iceoryx2/")
         self.flags: Dict[str, int] = doc.get("flags", {})
         self.payloads: Dict[str, Dict[str, Any]] = {p["type_name"]: p for p in doc["payloads"]}
 

@@ -3,7 +3,7 @@
 //! A run is live while its supervisor holds the run's lock file (an `flock`, released by
 //! the kernel however the supervisor dies) or while any iceoryx2 node of its prefix is alive.
 //! Every `fleet` start calls [`remove_dead_runs`]; for each fleet prefix found in `/dev/shm`
-//! or `/tmp/iceoryx2` whose run is not live, it lets iceoryx2 remove the stale resources of the
+//! or under iceoryx2's root ([`services::IOX_ROOT`]) whose run is not live, it lets iceoryx2 remove the stale resources of the
 //! dead nodes first, then deletes what is left of the prefix (iceoryx2 keeps one
 //! `*global_mgmt` file per prefix after its last node is gone). At the end of its own run the
 //! supervisor does the same for its own prefix ([`remove_prefix`]).
@@ -22,7 +22,7 @@ use ipc_types::services::{self, Ipc};
 /// Where iceoryx2 keeps shared-memory segments.
 const SHM_DIR: &str = "/dev/shm";
 /// iceoryx2's root directory for services, nodes and event sockets.
-const IOX_DIR: &str = "/tmp/iceoryx2";
+const IOX_DIR: &str = services::IOX_ROOT;
 
 /// Directory of the fleet's run lock files.
 fn lock_dir() -> PathBuf {
@@ -75,7 +75,7 @@ fn lock_is_held(prefix: &str) -> bool {
     !got
 }
 
-/// Every fleet prefix that has a file in /dev/shm or /tmp/iceoryx2 (or a lock file).
+/// Every fleet prefix that has a file in /dev/shm or under iceoryx2's root (or a lock file).
 pub fn fleet_prefixes() -> BTreeSet<String> {
     let mut out = BTreeSet::new();
     for dir in [

@@ -404,6 +404,7 @@ fn print_schema(json: bool) {
             "schema_version": ipc_types::SCHEMA_VERSION,
             "max_robots": ipc_types::MAX_ROBOTS,
             "prefix": "fleet_<run>_",
+            "iceoryx2_root": ipc_types::services::IOX_ROOT,
             "service_root": "fleet/<run>/",
             "node_names": ["fleet/<run>/world", "fleet/<run>/robot/<i>", "fleet/<run>/supervisor"],
             "payloads": payloads,

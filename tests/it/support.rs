@@ -147,7 +147,8 @@ pub fn prefix(run_id: &str) -> String {
     ipc_types::services::prefix(&run, None)
 }
 
-/// Files of a run's prefix in /dev/shm and /tmp/iceoryx2 (recursively).
+/// Files of a run's prefix in /dev/shm (iceoryx2's root, `/dev/shm/iceoryx2`, included) and
+/// in iceoryx2's default root /tmp/iceoryx2 (recursively).
 pub fn shm_files(run_id: &str) -> Vec<PathBuf> {
     let p = prefix(run_id);
     let mut out = Vec::new();

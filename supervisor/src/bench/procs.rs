@@ -14,7 +14,7 @@ use crate::children::{self, ChildProc, Role};
 /// Where iceoryx2 keeps shared-memory segments.
 const SHM_DIR: &str = "/dev/shm";
 /// iceoryx2's root folder (services, nodes, event sockets).
-const IOX_DIR: &str = "/tmp/iceoryx2";
+const IOX_DIR: &str = ipc_types::services::IOX_ROOT;
 
 /// The `fleet-bench-peer` binary, next to `fleet`.
 pub fn peer_bin() -> PathBuf {
@@ -98,7 +98,7 @@ pub fn vm_hwm_kib(pid: u32) -> Option<u64> {
     status_kib(&status, "VmHWM:")
 }
 
-/// Files of `prefix` now: (in /dev/shm, under /tmp/iceoryx2).
+/// Files of `prefix` now: (in /dev/shm, under iceoryx2's root).
 pub fn count_files(prefix: &str) -> (usize, usize) {
     let shm = std::fs::read_dir(SHM_DIR)
         .map(|d| {
@@ -159,7 +159,7 @@ pub struct Peaks {
     pub robot_rss_kib: Option<u64>,
     /// Most files of the prefix in /dev/shm at once.
     pub shm_files: usize,
-    /// Most files of the prefix under /tmp/iceoryx2 at once.
+    /// Most files of the prefix under iceoryx2's root at once.
     pub iox_files: usize,
 }
 
