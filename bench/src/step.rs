@@ -18,7 +18,7 @@ use ipc_types::world_to_supervisor::{RobotTruth, TruthHeader};
 use robot::controller::{self, Controller, FixedClock, Neighbour, Params, Sense};
 use world::sim::Sim;
 
-use crate::alloc::Count;
+use ipc_types::alloc_count::Count;
 
 /// `step`.
 #[derive(Debug, Clone, clap::Args)]
@@ -132,6 +132,7 @@ fn time_one(s: &Scenario, warmup: u64, ticks: u64) -> Result<Timing> {
                 light_ref: f.light_ref,
                 pose: f.pose,
                 dead: &f.dead[..f.dead_count as usize],
+                sensed: &f.sensed[..f.sensed_count as usize],
             };
             let clock = FixedClock(f.sim_time_s);
             let c0 = Count::now();

@@ -86,7 +86,10 @@ pub fn payloads() -> Vec<PayloadLayout> {
             near,
             answered,
             dead_count,
-            flags
+            sensed_count,
+            sensed,
+            flags,
+            reserved
         }),
         layout!(Command {
             version,

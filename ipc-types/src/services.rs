@@ -68,6 +68,15 @@ pub fn parse_prefix(file_name: &str) -> Option<(String, RunId)> {
     Some((format!("{PREFIX_HEAD}{token}_"), run))
 }
 
+/// iceoryx2's root directory for the fleet's runs: service and node files, port tags and
+/// event sockets (`services/`, `nodes/`). iceoryx2's default is `/tmp/iceoryx2/`, which on
+/// most machines is a disk file system: there every port a robot opened (a beacon
+/// subscription when a neighbour comes near) created and `fsync`ed two tag files, and a
+/// moving 64-robot fleet spent much of each tick in ext4's inode allocator. On tmpfs those
+/// files cost a page each and `fsync` nothing (docs/benchmarks.md). Outside tools (`iox2`,
+/// the Python client) attach with this root and the run's prefix.
+pub const IOX_ROOT: &str = "/dev/shm/iceoryx2/";
+
 /// The iceoryx2 configuration of a run: its own prefix, per-service limits raised to the
 /// fleet's size (iceoryx2's defaults allow 8 subscribers, 2 publishers and 20 nodes), and
 /// iceoryx2's automatic dead-node scans turned off.
@@ -88,11 +97,19 @@ pub fn config(run: &RunId, host: Option<&HostName>, robots: usize) -> Config {
 pub fn config_for_prefix(prefix: &str, robots: usize) -> Config {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(prefix.as_bytes()).expect("fleet prefixes are file names");
+    cfg.global.set_root_path(
+        &iceoryx2::prelude::Path::new(IOX_ROOT.as_bytes()).expect("an absolute path"),
+    );
     let limits = Limits::new(robots);
     let ps = &mut cfg.defaults.publish_subscribe;
     ps.max_subscribers = limits.subscribers;
     ps.max_publishers = limits.publishers;
     ps.max_nodes = limits.nodes;
+    // A subscriber keeps a slot for each publisher that has gone while samples of it are
+    // still unread; iceoryx2's default of 128 such slots (each a full connection record) made
+    // creating one beacon subscription cost 0.39 ms, most of it zeroing them. A fleet
+    // service has at most `publishers` publishers, so that many slots are enough.
+    ps.subscriber_expired_connection_buffer = limits.publishers;
     let ev = &mut cfg.defaults.event;
     ev.max_listeners = limits.listeners;
     ev.max_notifiers = limits.notifiers;
@@ -100,6 +117,11 @@ pub fn config_for_prefix(prefix: &str, robots: usize) -> Config {
     cfg.global.service.cleanup_dead_nodes_on_open = false;
     cfg.global.node.cleanup_dead_nodes_on_creation = false;
     cfg.global.node.cleanup_dead_nodes_on_destruction = false;
+    // Opening a service that another process is creating at that moment retries until this
+    // timeout (iceoryx2's default is 1 s); on a 2-core machine running dozens of fleet
+    // processes that was not always enough, and a world then failed at start with "cannot
+    // open event service … DoesNotExist".
+    cfg.global.creation_timeout = std::time::Duration::from_secs(30);
     cfg
 }
 
@@ -440,13 +462,19 @@ pub fn open_beacon(
     robot: RobotId,
     robots: usize,
 ) -> Result<PubSub<Beacon>, ServiceOpenError> {
-    pubsub(
-        node,
-        &beacon_name(run, robot),
-        BEACON_QOS,
-        robots,
-        Limits::new(robots).subscribers,
-    )
+    beacon_pubsub(node, run, robot, robots, BEACON_QOS)
+}
+
+/// `robot/<i>/beacon` with subscribers `qos` deep; every robot may read it.
+fn beacon_pubsub(
+    node: &Node<Ipc>,
+    run: &RunId,
+    robot: RobotId,
+    robots: usize,
+    qos: Qos,
+) -> Result<PubSub<Beacon>, ServiceOpenError> {
+    let readers = Limits::new(robots).subscribers;
+    pubsub(node, &beacon_name(run, robot), qos, robots, readers)
 }
 
 /// Opens the event service next to `robot/<i>/beacon`: robot i notifies it after every
@@ -592,13 +620,7 @@ pub fn open_beacon_for_recorder(
     robot: RobotId,
     robots: usize,
 ) -> Result<PubSub<Beacon>, ServiceOpenError> {
-    pubsub(
-        node,
-        &beacon_name(run, robot),
-        RECORDER_QOS,
-        robots,
-        Limits::new(robots).subscribers,
-    )
+    beacon_pubsub(node, run, robot, robots, RECORDER_QOS)
 }
 
 /// Opens `world/links` for the recorder.

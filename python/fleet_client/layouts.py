@@ -92,6 +92,7 @@ class Schema:
         self.version: int = doc["schema_version"]
         self.max_robots: int = doc["max_robots"]
         self.prefix_pattern: str = doc.get("prefix", "fleet_<run>_")
+        self.iceoryx2_root: str = doc.get("iceoryx2_root", "/tmp/iceoryx2/")
         self.flags: Dict[str, int] = doc.get("flags", {})
         self.payloads: Dict[str, Dict[str, Any]] = {p["type_name"]: p for p in doc["payloads"]}
 
@@ -222,7 +223,9 @@ class Beacon(ctypes.Structure):
         ("light", ctypes.c_double),
         ("estimate", ctypes.c_double * 2),
         ("flags", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("echo_to", ctypes.c_uint32),
+        ("echo_stamp_ns", ctypes.c_uint64),
+        ("echo_hold_ns", ctypes.c_uint64),
     ]
 
     @staticmethod

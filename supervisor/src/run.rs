@@ -50,7 +50,7 @@ use crate::metrics::{Metrics, MetricsSetup};
 use crate::policy::{Decision, Ending, Policy};
 use crate::record::{self, Feed, RecordOptions, Taps};
 use crate::recorder::Recorder;
-use crate::summary::{self, FaultRecord, Latency, LinkRecord, RunFacts};
+use crate::summary::{self, FaultRecord, Latency, LinkRecord, RunFacts, TickTiming};
 
 /// How `fleet run` was asked to run.
 #[derive(Debug, Clone)]
@@ -323,6 +323,7 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
         programs: opts.robot_programs.clone(),
         ports: &ports,
         metrics,
+        tick_timing: (scenario.mode == Mode::Realtime).then(|| TickTiming::new(scenario.dt_s)),
         recorder,
         feed,
         taps,
@@ -439,6 +440,7 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
         faults: &s.records,
         restarts: &restarts,
         latency: &lat,
+        tick_timing: s.tick_timing.as_ref(),
         links: &links,
         cross_latency: (!host_records.is_empty()).then_some(&cross),
         hosts: &host_records,
@@ -531,6 +533,8 @@ struct Session<'a> {
     programs: Vec<(u32, PathBuf)>,
     ports: &'a Ports,
     metrics: Metrics,
+    /// Realtime mode: per-tick deadline accounting and tick lateness.
+    tick_timing: Option<TickTiming>,
     recorder: Recorder,
     /// The MCAP record and the live view, when on.
     feed: Option<Feed>,
@@ -811,8 +815,9 @@ impl Session<'_> {
     /// The supervision loop: until the run finishes or fails.
     fn supervise(&mut self) {
         let n = self.robots.len() as u64;
-        // Generous: starting hundreds of processes on two cores takes a while.
-        let connect_timeout = Duration::from_secs(30) + Duration::from_millis(200 * n);
+        // Generous: starting hundreds of processes on two cores takes a while (256 robots in
+        // `range` took more than 81 s to connect on a loaded 2-vCPU machine, docs/benchmarks.md).
+        let connect_timeout = Duration::from_secs(30) + Duration::from_millis(500 * n);
         let mut last_resend = Instant::now();
         loop {
             let _ = self
@@ -1326,6 +1331,9 @@ impl Session<'_> {
                 continue;
             }
             self.metrics.observe(&h, robots);
+            if let Some(t) = &mut self.tick_timing {
+                t.observe(h.tick, h.stamp_ns, h.deadline_misses);
+            }
             if let Some(f) = &mut self.feed {
                 f.truth(&h, robots);
             }

@@ -47,10 +47,11 @@ impl Monitor {
         self.seen.get()
     }
 
-    /// Waits until the world has published tick `tick`.
+    /// Waits until the world has published tick `tick` (a deadline for a hang, not a speed
+    /// test: generous, because 100 restarts on a loaded 2-core machine take half a minute).
     pub fn wait_for_tick(&self, tick: u64) {
         assert!(
-            eventually(Duration::from_secs(30), || self.latest() >= tick),
+            eventually(Duration::from_secs(300), || self.latest() >= tick),
             "the run never reached tick {tick} (saw {})",
             self.seen.get()
         );
@@ -79,14 +80,7 @@ fn a_robot_killed_mid_run_is_reported_dead_and_the_others_go_on() {
         &id,
     ]);
     wait_for_tick(&id, 3, 100);
-    let victim = processes_of_run(&id)
-        .into_iter()
-        .find(|p| {
-            p.cmdline
-                .windows(2)
-                .any(|w| w[0] == "--robot" && w[1] == "1")
-        })
-        .expect("robot 1 runs");
+    let victim = robot_process(&id, 1);
     kill(victim.pid, libc::SIGKILL);
     let status = fleet.wait().unwrap();
     assert!(status.success(), "a robot's death does not fail the run");

@@ -23,3 +23,5 @@ mod mcap;
 mod live;
 // Two hosts on one machine: two iceoryx2 prefixes joined by the run's Zenoh tunnel, an agent.
 mod multihost;
+// fleet bench: the keys of its numbers, no allocation per tick, realtime deadline accounting.
+mod bench;

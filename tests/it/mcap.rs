@@ -1,6 +1,7 @@
 //! `run.mcap`: one scene per recorded tick, true poses row for row with `trajectory.csv`, the
 //! events of `events.jsonl`, the taps losing nothing, a readable file after a run that failed
-//! (a robot or the world SIGKILLed from outside, or the world killed by a fault), and `fleet plot` from the MCAP file alone.
+//! (a robot or the world SIGKILLed from outside, or the world killed by a fault), and
+//! `fleet plot` from either record alone.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -13,7 +14,7 @@ use crate::support::*;
 
 /// Every message of an MCAP file: (topic, log time, data). Panics unless the file was closed
 /// properly (its summary section is there) and every chunk reads.
-fn messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
+pub fn messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let summary = ::mcap::Summary::read(&bytes)
         .unwrap()
@@ -28,7 +29,7 @@ fn messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
         .collect()
 }
 
-fn json_of(topic: &str, msgs: &[(String, u64, Vec<u8>)]) -> Vec<Value> {
+pub fn json_of(topic: &str, msgs: &[(String, u64, Vec<u8>)]) -> Vec<Value> {
     msgs.iter()
         .filter(|(t, _, _)| t == topic)
         .map(|(_, _, d)| serde_json::from_slice(d).unwrap())
@@ -184,40 +185,23 @@ fn run_mcap_holds_a_scene_per_tick_the_csv_row_for_row_and_every_fault_as_an_eve
 
 #[test]
 fn a_run_whose_world_is_sigkilled_mid_run_still_leaves_a_readable_mcap() {
-    let id = run_id();
-    let out = out_dir(&id);
-    let mut fleet = spawn_fleet(&[
-        "run",
-        "paper-3",
-        "--duration",
-        "120",
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "-q",
-        "--no-plots",
-    ]);
-    Monitor::attach(&id, 3).wait_for_tick(300);
-    let world = processes_of_run(&id)
-        .into_iter()
-        .find(|p| p.cmdline[0].ends_with("fleet-world"))
-        .expect("the world runs");
-    kill(world.pid, libc::SIGKILL);
-    let status = fleet.wait().unwrap();
-    assert_eq!(status.code(), Some(1), "the world's death fails the run");
+    let (code, out) = run_with_sigkill(|id| world_process(id), &[]);
+    assert_eq!(code, Some(1), "the world's death fails the run");
     let msgs = messages(&out.join("run.mcap"));
     let csv = csv_rows(&out);
     assert!(csv.len() / 3 >= 300, "{} rows", csv.len());
     // Everything up to the failure: every recorded tick, the same rows as the CSV.
     assert_eq!(count("/scene", &msgs), csv.len() / 3);
     assert_rows_eq(&rows_from_mcap(&msgs, 3), &csv);
-    assert!(eventually(Duration::from_secs(5), || processes_of_run(&id).is_empty()));
 }
 
-/// Robot 1 of a lockstep paper-3 run SIGKILLed from outside once tick 300 is out; `extra`
-/// are more `fleet run` arguments. Returns the exit code and the output folder.
-fn run_with_robot_1_sigkilled(extra: &[&str]) -> (Option<i32>, std::path::PathBuf) {
+/// A lockstep paper-3 run whose process `victim` (found by run id) is SIGKILLed from outside
+/// once tick 300 is out; `extra` are more `fleet run` arguments. Waits until no process of the
+/// run is left; returns the exit code and the output folder.
+fn run_with_sigkill(
+    victim: impl Fn(&str) -> Proc,
+    extra: &[&str],
+) -> (Option<i32>, std::path::PathBuf) {
     let id = run_id();
     let out = out_dir(&id);
     let mut args = vec![
@@ -235,23 +219,15 @@ fn run_with_robot_1_sigkilled(extra: &[&str]) -> (Option<i32>, std::path::PathBu
     args.extend_from_slice(extra);
     let mut fleet = spawn_fleet(&args);
     Monitor::attach(&id, 3).wait_for_tick(300);
-    let victim = processes_of_run(&id)
-        .into_iter()
-        .find(|p| {
-            p.cmdline
-                .windows(2)
-                .any(|w| w[0] == "--robot" && w[1] == "1")
-        })
-        .expect("robot 1 runs");
-    kill(victim.pid, libc::SIGKILL);
+    kill(victim(&id).pid, libc::SIGKILL);
     let status = fleet.wait().unwrap();
     assert!(eventually(Duration::from_secs(5), || processes_of_run(&id).is_empty()));
     (status.code(), out)
 }
 
 /// What both robot-kill tests check: a closed, readable file with a scene for every recorded
-/// tick, the CSV row for row, the death as an event, and robot 1 dead in its last states.
-fn assert_record_holds_the_robots_death(out: &Path) -> Vec<(String, u64, Vec<u8>)> {
+/// tick, the CSV row for row, the death as an event, robot 1's taps ending there.
+fn assert_record_holds_the_robots_death(out: &Path) -> (Vec<(String, u64, Vec<u8>)>, u64) {
     let msgs = messages(&out.join("run.mcap"));
     let csv = csv_rows(out);
     assert!(csv.len() / 3 >= 300, "{} rows", csv.len());
@@ -264,25 +240,33 @@ fn assert_record_holds_the_robots_death(out: &Path) -> Vec<(String, u64, Vec<u8>
         .find(|e| e["event"] == "dead" && e["robot"] == 1)
         .unwrap_or_else(|| panic!("robot 1's death is not an event of run.mcap: {events:?}"));
     assert!(dead["tick"].as_u64().unwrap() >= 300, "{dead}");
-    let states = json_of("/robot/1/state", &msgs);
-    assert_eq!(states.last().unwrap()["alive"], false);
-    // Its own taps stop at its death; the others' go on to the end.
+    // Its own taps stop at its death.
     let last_beacon = |i: usize| {
         json_of(&format!("/robot/{i}/beacon"), &msgs)
             .last()
             .map(|v| v["tick"].as_u64().unwrap())
             .unwrap()
     };
-    assert!(last_beacon(1) <= dead["tick"].as_u64().unwrap());
-    assert!(last_beacon(0) > dead["tick"].as_u64().unwrap());
-    msgs
+    let dead_tick = dead["tick"].as_u64().unwrap();
+    assert!(
+        last_beacon(1) <= dead_tick,
+        "robot 1's beacons end at its death"
+    );
+    (msgs, dead_tick)
 }
 
 #[test]
 fn a_run_whose_robot_is_sigkilled_mid_run_records_the_death_and_goes_on() {
-    let (code, out) = run_with_robot_1_sigkilled(&[]);
+    let (code, out) = run_with_sigkill(|id| robot_process(id, 1), &[]);
     assert_eq!(code, Some(0), "a robot's death does not fail the run");
-    let msgs = assert_record_holds_the_robots_death(&out);
+    let (msgs, dead_tick) = assert_record_holds_the_robots_death(&out);
+    // The world marked it dead and the record goes on showing it so; the others' beacons go
+    // on past its death.
+    let states = json_of("/robot/1/state", &msgs);
+    assert_eq!(states.last().unwrap()["alive"], false);
+    assert_eq!(states.last().unwrap()["final"], true);
+    let beacons_0 = json_of("/robot/0/beacon", &msgs);
+    assert!(beacons_0.last().unwrap()["tick"].as_u64().unwrap() > dead_tick);
     // The run went on to its end: the last scene is at 120 s of sim time.
     let last_scene = msgs.iter().filter(|m| m.0 == "/scene").map(|m| m.1).max();
     assert_eq!(last_scene, Some(120_000_000_000));
@@ -292,10 +276,20 @@ fn a_run_whose_robot_is_sigkilled_mid_run_records_the_death_and_goes_on() {
 
 #[test]
 fn a_run_that_fails_because_a_required_robot_is_sigkilled_still_closes_a_readable_mcap() {
-    let (code, out) = run_with_robot_1_sigkilled(&["--set", "supervisor.required=[1]"]);
+    let (code, out) = run_with_sigkill(
+        |id| robot_process(id, 1),
+        &["--set", "supervisor.required=[1]"],
+    );
     assert_eq!(code, Some(1), "a required robot's death fails the run");
-    let msgs = assert_record_holds_the_robots_death(&out);
-    // Everything up to the failure, and nothing made up after it.
+    let (msgs, dead_tick) = assert_record_holds_the_robots_death(&out);
+    // Everything up to the failure: the world published the truth of the tick before the one
+    // it reported the death at, and the supervisor drains the truth stream in the same pass as
+    // the event that fails the run. Nothing is made up after it.
+    let last_state = json_of("/robot/0/state", &msgs)
+        .last()
+        .map(|v| v["tick"].as_u64().unwrap())
+        .unwrap();
+    assert!(last_state + 1 >= dead_tick, "{last_state} {dead_tick}");
     let last_scene = msgs.iter().filter(|m| m.0 == "/scene").map(|m| m.1).max();
     assert!(last_scene.unwrap() < 120_000_000_000, "{last_scene:?}");
 }
@@ -333,7 +327,7 @@ fn a_fault_that_kills_the_world_closes_the_record_with_its_events() {
 }
 
 #[test]
-fn fleet_plot_works_from_run_mcap_alone() {
+fn fleet_plot_works_from_either_record_alone() {
     let id = run_id();
     let out = out_dir(&id);
     let r = run_fleet(&[
@@ -363,7 +357,25 @@ fn fleet_plot_works_from_run_mcap_alone() {
                 m
             });
     assert!(ticks.keys().all(|t| t % 5 == 0), "{ticks:?}");
+
+    // From trajectory.csv alone (run.mcap moved away).
+    let figures = ["trajectories", "positions", "speeds", "distance"];
+    let svgs = |out: &Path| -> Vec<Vec<u8>> {
+        figures
+            .iter()
+            .map(|f| std::fs::read(out.join("plots").join(format!("{f}.svg"))).unwrap())
+            .collect()
+    };
+    let aside = out.join("run.mcap.aside");
+    std::fs::rename(out.join("run.mcap"), &aside).unwrap();
+    let p = run_fleet(&["plot", out.to_str().unwrap()]);
+    assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
+    let from_csv = svgs(&out);
+
+    // From run.mcap alone: the CSV is written back first, and the figures are the same.
+    std::fs::rename(&aside, out.join("run.mcap")).unwrap();
     std::fs::remove_file(out.join("trajectory.csv")).unwrap();
+    std::fs::remove_dir_all(out.join("plots")).unwrap();
     let p = run_fleet(&["plot", out.to_str().unwrap()]);
     assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
     let rebuilt = std::fs::read(out.join("trajectory.csv")).unwrap();
@@ -371,5 +383,8 @@ fn fleet_plot_works_from_run_mcap_alone() {
         rebuilt == csv,
         "trajectory.csv rebuilt from run.mcap differs"
     );
-    assert!(out.join("plots").join("trajectories.svg").exists());
+    assert!(
+        svgs(&out) == from_csv,
+        "the figures differ between the records"
+    );
 }

@@ -56,6 +56,27 @@ struct Cli {
     /// Period of service discovery (new and gone services on either side), ms.
     #[arg(long, default_value_t = 50)]
     discover_ms: u64,
+    /// Period of service discovery once the run's services on this host have not changed for
+    /// a while, ms.
+    #[arg(long, default_value_t = 1000)]
+    settled_discover_ms: u64,
+}
+
+/// How long the run's services must stay unchanged (and the tunnel must have run) before
+/// discovery slows to `--settled-discover-ms`.
+const SETTLE: Duration = Duration::from_secs(3);
+
+/// How many service files of `prefix` this host's iceoryx2 root holds (a cheap directory
+/// listing on tmpfs, unlike a discovery).
+fn local_services(prefix: &str) -> usize {
+    let dir = std::path::Path::new(services::IOX_ROOT).join("services");
+    std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+                .count()
+        })
+        .unwrap_or(0)
 }
 
 static TERMINATE: AtomicBool = AtomicBool::new(false);
@@ -149,12 +170,34 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("cannot create the tunnel's wake listener: {e:?}"))?;
     let parent = parent_pid();
     let poll = Duration::from_millis(cli.poll_ms.max(1));
-    // Discovery lists every service of the machine's iceoryx2 root (all runs, all prefixes):
-    // far dearer than propagation, so it runs every `discover_ms`, propagation at every wake.
-    let discover_every = Duration::from_millis(cli.discover_ms.max(1));
+    // Discovery lists every service of the machine's iceoryx2 root and reads the details of
+    // every node attached to each: far dearer than propagation (a pass over a 7-robot run's
+    // services took milliseconds, during which nothing crossed), so it runs every
+    // `discover_ms` only while the run's services are still changing — the first seconds,
+    // or when this host's set of service files of the run changed lately — and every
+    // `settled_discover_ms` once they have settled (a restarted robot reopens the services
+    // its predecessor had, which stay bridged). Propagation runs at every wake.
+    let prefix = services::prefix(&cli.run, cli.host.as_ref());
+    let fast = Duration::from_millis(cli.discover_ms.max(1));
+    let settled = Duration::from_millis(cli.settled_discover_ms.max(cli.discover_ms).max(1));
+    let started = Instant::now();
+    let mut local = local_services(&prefix);
+    let mut last_change = Instant::now();
     let mut last_discovery: Option<Instant> = None;
     while !TERMINATE.load(Ordering::Relaxed) && parent_pid() == parent {
-        if last_discovery.is_none_or(|t| t.elapsed() >= discover_every) {
+        let every = if started.elapsed() < SETTLE || last_change.elapsed() < SETTLE {
+            fast
+        } else {
+            settled
+        };
+        if last_discovery.is_none_or(|t| t.elapsed() >= fast) {
+            let now = local_services(&prefix);
+            if now != local {
+                local = now;
+                last_change = Instant::now();
+            }
+        }
+        if last_discovery.is_none_or(|t| t.elapsed() >= every || last_change > t) {
             if let Err(e) = tunnel.discover() {
                 tracing_warn(&format!("discovery failed: {e}"));
             }

@@ -21,7 +21,7 @@ use ipc_types::bits::RobotBits;
 use ipc_types::scenario::{Obstacle, Scenario, StartState};
 use ipc_types::world_to_robot::SenseFrame;
 use ipc_types::world_to_supervisor::{RobotTruth, TruthHeader, TRUTH_ALIVE, TRUTH_HAS_ESTIMATE};
-use ipc_types::{MAX_DEAD_OBSTACLES, MAX_ROBOTS, SCHEMA_VERSION};
+use ipc_types::{MAX_DEAD_OBSTACLES, MAX_ROBOTS, MAX_SENSED, SCHEMA_VERSION, SENSING_RANGE_M};
 
 use crate::contact::Contacts;
 use crate::kinematics;
@@ -184,7 +184,9 @@ impl Sim {
     ///
     /// The dead list holds every dead robot other than `i` as [x, y, radius] at its true
     /// position (it stands for onboard range sensing), nearest centre first, ties by id, at
-    /// most [`MAX_DEAD_OBSTACLES`] of them.
+    /// most [`MAX_DEAD_OBSTACLES`] of them. The sensed list holds the live robots within
+    /// [`SENSING_RANGE_M`] whose link to `i` is down this tick, at their true poses, nearest
+    /// first, ties by id, at most [`MAX_SENSED`] of them.
     pub fn sense(&self, i: usize, out: &mut SenseFrame) {
         let pose = self.poses[i];
         let (main, reference) = self
@@ -202,32 +204,29 @@ impl Sim {
         out.near = self.links.near()[i];
         out.flags = 0;
 
-        // Keep the nearest dead robots in a small sorted array: insertion into it is stable,
-        // so of two equally near robots the lower id comes first.
-        let mut nearest = [(f64::INFINITY, 0usize); MAX_DEAD_OBSTACLES];
-        let mut count = 0;
-        for j in 0..self.robots() {
-            if j == i || self.alive[j] {
-                continue;
-            }
-            let d2 = (self.poses[j][0] - pose[0]).powi(2) + (self.poses[j][1] - pose[1]).powi(2);
-            if count < MAX_DEAD_OBSTACLES {
-                count += 1;
-            } else if d2 >= nearest[MAX_DEAD_OBSTACLES - 1].0 {
-                continue;
-            }
-            let mut k = count - 1;
-            while k > 0 && nearest[k - 1].0 > d2 {
-                nearest[k] = nearest[k - 1];
-                k -= 1;
-            }
-            nearest[k] = (d2, j);
-        }
+        // The nearest dead robots, as obstacles.
+        let xy = [pose[0], pose[1]];
+        let (nearest, count) =
+            nearest_k::<MAX_DEAD_OBSTACLES>(&self.poses, xy, f64::INFINITY, |j| {
+                j != i && !self.alive[j]
+            });
         out.dead = [[0.0; 3]; MAX_DEAD_OBSTACLES];
-        for (slot, &(_, j)) in out.dead.iter_mut().zip(&nearest[..count]) {
+        for (slot, &j) in out.dead.iter_mut().zip(&nearest[..count]) {
             *slot = [self.poses[j][0], self.poses[j][1], self.radius];
         }
         out.dead_count = count as u32;
+
+        // The live robots it senses but does not hear (its link from them is down), at their
+        // true poses.
+        let links = &self.links.links()[i];
+        let (nearest, count) = nearest_k::<MAX_SENSED>(&self.poses, xy, SENSING_RANGE_M, |j| {
+            j != i && self.alive[j] && !ipc_types::bits::get(links, j)
+        });
+        out.sensed = [[0.0; 3]; MAX_SENSED];
+        for (slot, &j) in out.sensed.iter_mut().zip(&nearest[..count]) {
+            *slot = self.poses[j];
+        }
+        out.sensed_count = count as u32;
     }
 
     /// The link table of the current tick: row i, bit j set = link j → i is up.
@@ -311,6 +310,44 @@ impl Sim {
     pub fn collision_totals(&self) -> (u64, u64) {
         (self.contacts.total_robot, self.contacts.total_obstacle)
     }
+}
+
+/// The ids of the (at most K) robots nearest to `at` among those `pick` accepts and within
+/// `range` metres, nearest first, ties by the lower id; and how many there are. No allocation:
+/// a small sorted array whose insertion is stable.
+fn nearest_k<const K: usize>(
+    poses: &[[f64; 3]],
+    at: [f64; 2],
+    range: f64,
+    pick: impl Fn(usize) -> bool,
+) -> ([usize; K], usize) {
+    let mut nearest = [(f64::INFINITY, 0usize); K];
+    let mut count = 0;
+    for (j, p) in poses.iter().enumerate() {
+        if !pick(j) {
+            continue;
+        }
+        let d2 = (p[0] - at[0]).powi(2) + (p[1] - at[1]).powi(2);
+        if d2 > range * range {
+            continue;
+        }
+        if count < K {
+            count += 1;
+        } else if d2 >= nearest[K - 1].0 {
+            continue;
+        }
+        let mut k = count - 1;
+        while k > 0 && nearest[k - 1].0 > d2 {
+            nearest[k] = nearest[k - 1];
+            k -= 1;
+        }
+        nearest[k] = (d2, j);
+    }
+    let mut ids = [0usize; K];
+    for (id, &(_, j)) in ids.iter_mut().zip(&nearest[..count]) {
+        *id = j;
+    }
+    (ids, count)
 }
 
 #[cfg(test)]
@@ -474,6 +511,37 @@ mod tests {
             (sim.pose(1)[0] - 1.01).abs() < 1e-12,
             "it moves again from where it died"
         );
+    }
+
+    #[test]
+    fn robots_sense_the_live_robots_nearby_they_do_not_hear() {
+        // A ring of five: robot 0 hears 1 and 4, and senses 2 and 3 only when near.
+        let poses = [
+            [0.0, 0.0, 0.0],
+            [0.3, 0.0, 0.0],
+            [0.0, 0.4, 1.0],
+            [0.0, -0.2, 2.0],
+            [5.0, 5.0, 0.0],
+        ];
+        let s = scenario(|s| s.comms.topology = ipc_types::scenario::Topology::Ring);
+        let mut sim = Sim::new(&s, &starts(&poses));
+        let f = frame(&sim, 0);
+        assert_eq!(row(&f.links_in), vec![1, 4]);
+        assert_eq!(f.sensed_count, 2);
+        assert_eq!(
+            f.sensed[..2],
+            [poses[3], poses[2]],
+            "nearest first, true poses"
+        );
+        // A dead robot is in the dead list, not the sensed one.
+        sim.kill(3);
+        let f = frame(&sim, 0);
+        assert_eq!(f.sensed_count, 1);
+        assert_eq!(f.sensed[0], poses[2]);
+        // Under `all` every robot is heard, so none is only sensed.
+        let s = scenario(|_| {});
+        let sim = Sim::new(&s, &starts(&poses));
+        assert_eq!(frame(&sim, 0).sensed_count, 0);
     }
 
     #[test]
@@ -846,56 +914,9 @@ mod tests {
         assert_eq!(s5.pose(0), s6.pose(0));
     }
 
-    mod allocations {
-        //! A counting allocator, per thread so that tests running in parallel do not count
-        //! each other's allocations.
-
-        use std::alloc::{GlobalAlloc, Layout, System};
-        use std::cell::Cell;
-
-        thread_local! {
-            static COUNT: Cell<u64> = const { Cell::new(0) };
-        }
-
-        /// The system allocator, counting allocations on the calling thread.
-        pub struct Counting;
-
-        fn bump() {
-            // `try_with` because the allocator also runs while a thread is torn down.
-            let _ = COUNT.try_with(|c| c.set(c.get() + 1));
-        }
-
-        // SAFETY: every call is forwarded unchanged to the system allocator.
-        unsafe impl GlobalAlloc for Counting {
-            unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-                bump();
-                // SAFETY: the caller upholds `GlobalAlloc::alloc`'s contract.
-                unsafe { System.alloc(layout) }
-            }
-            unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-                bump();
-                // SAFETY: as above.
-                unsafe { System.alloc_zeroed(layout) }
-            }
-            unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, size: usize) -> *mut u8 {
-                bump();
-                // SAFETY: as above.
-                unsafe { System.realloc(ptr, layout, size) }
-            }
-            unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-                // SAFETY: as above.
-                unsafe { System.dealloc(ptr, layout) }
-            }
-        }
-
-        #[global_allocator]
-        static ALLOCATOR: Counting = Counting;
-
-        /// Allocations made on this thread so far.
-        pub fn count() -> u64 {
-            COUNT.with(|c| c.get())
-        }
-    }
+    // Per thread, so that tests running in parallel do not count each other's allocations.
+    #[global_allocator]
+    static ALLOCATOR: ipc_types::alloc_count::Counting = ipc_types::alloc_count::Counting;
 
     #[test]
     fn stepping_sensing_and_every_setter_do_not_allocate() {
@@ -932,7 +953,7 @@ mod tests {
         let mut f = SenseFrame::zeroed(0);
         let mut h = TruthHeader::new(0);
         let mut r = vec![RobotTruth::ZERO; sim.robots()];
-        let before = allocations::count();
+        let before = ipc_types::alloc_count::thread_count();
         for k in 0..50 {
             for i in 0..sim.robots() {
                 sim.sense(i, &mut f);
@@ -951,9 +972,13 @@ mod tests {
             let _ = (sim.links().len(), sim.near().len(), sim.collision_totals());
             sim.step();
         }
-        assert_eq!(allocations::count() - before, 0);
+        assert_eq!(ipc_types::alloc_count::thread_count() - before, 0);
         // The counter really counts: a vector allocates.
         let v: Vec<u8> = Vec::with_capacity(8);
-        assert!(allocations::count() > before, "{}", v.capacity());
+        assert!(
+            ipc_types::alloc_count::thread_count() > before,
+            "{}",
+            v.capacity()
+        );
     }
 }

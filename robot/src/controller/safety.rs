@@ -32,7 +32,7 @@
 //! The filter trusts reported poses (SPEC §4): they stand for onboard range sensing.
 
 use ipc_types::scenario::Obstacle;
-use ipc_types::{MAX_DEAD_OBSTACLES, MAX_ROBOTS};
+use ipc_types::{MAX_DEAD_OBSTACLES, MAX_ROBOTS, MAX_SENSED};
 
 use super::{Neighbour, Params, Sense};
 
@@ -188,6 +188,13 @@ pub fn solve_qp(u_nom: [f64; 2], cons: &[HalfPlane]) -> QpSolution {
     }
 }
 
+/// The barrier of two robots' control points q and q_j kept `reach` apart: its gradient in
+/// q, a = 2(q − q_j), and its value h = |q − q_j|² − reach².
+fn pair_barrier(q: [f64; 2], qj: [f64; 2], reach: f64) -> ([f64; 2], f64) {
+    let d = [q[0] - qj[0], q[1] - qj[1]];
+    ([2.0 * d[0], 2.0 * d[1]], dot(d, d) - reach * reach)
+}
+
 /// A pose advanced by `t` seconds of constant (v, ω) along the exact unicycle arc.
 pub fn advance(pose: [f64; 3], v: f64, omega: f64, t: f64) -> [f64; 3] {
     let [x, y, th] = pose;
@@ -293,7 +300,9 @@ impl SafetyFilter {
             // a robot gives another robot, but never less than the body radius.
             clearance: p.radius_m.max(0.5 * d_s),
             obstacles: p.obstacles.clone(),
-            cons: Vec::with_capacity(MAX_ROBOTS + MAX_DEAD_OBSTACLES + p.obstacles.len() + 4),
+            cons: Vec::with_capacity(
+                MAX_ROBOTS + MAX_DEAD_OBSTACLES + MAX_SENSED + p.obstacles.len() + 4,
+            ),
             reversing: false,
             dir: 1.0,
         }
@@ -457,9 +466,7 @@ impl SafetyFilter {
                 self.ell
             };
             let qj = [pj[0] + lj * pj[2].cos(), pj[1] + lj * pj[2].sin()];
-            let d = [q[0] - qj[0], q[1] - qj[1]];
-            let h = dot(d, d) - reach * reach;
-            let a = [2.0 * d[0], 2.0 * d[1]];
+            let (a, h) = pair_barrier(q, qj, reach);
             let b = if stale > SILENT_AFTER_TICKS {
                 // All of it, with the held command of the silent robot.
                 let (sj, cj) = pj[2].sin_cos();
@@ -471,6 +478,26 @@ impl SafetyFilter {
             };
             if dot(a, a) > 0.0 {
                 self.push(HalfPlane { a, b }, e, n);
+            }
+        }
+        // Robots it senses but does not hear: each takes half of the pair's constraint, as with
+        // a neighbour it hears (they do not hear it either: links are symmetric), from the
+        // sensed pose, with no velocity to extrapolate.
+        for s in sense.sensed {
+            if !s.iter().all(|v| v.is_finite()) {
+                continue;
+            }
+            let qj = [s[0] + self.ell * s[2].cos(), s[1] + self.ell * s[2].sin()];
+            let (a, h) = pair_barrier(q, qj, reach);
+            if dot(a, a) > 0.0 {
+                self.push(
+                    HalfPlane {
+                        a,
+                        b: -0.5 * gamma * h,
+                    },
+                    e,
+                    n,
+                );
             }
         }
         // Dead robots: discs that do not move.
@@ -697,7 +724,47 @@ mod tests {
             light_ref: 0.0,
             pose,
             dead,
+            sensed: &[],
         }
+    }
+
+    /// Two robots that do not hear each other (a ring's far side), driven head-on at full
+    /// speed, each filtering against the other's sensed pose: they stop short of each other.
+    #[test]
+    fn robots_that_only_sense_each_other_do_not_collide() {
+        let p = params(Vec::new());
+        let mut fa = SafetyFilter::new(&p);
+        let mut fb = SafetyFilter::new(&p);
+        let mut a = [-0.6, 0.0, 0.0];
+        let mut b = [0.6, 0.01, std::f64::consts::PI];
+        let mut min_d = f64::INFINITY;
+        for k in 0..300 {
+            let sa = [b];
+            let sb = [a];
+            let mut ca = sense(k, a, &[]);
+            ca.sensed = &sa;
+            let mut cb = sense(k, b, &[]);
+            cb.sensed = &sb;
+            let oa = fa.filter(&ca, &[], [2.0, 0.0]);
+            let ob = fb.filter(&cb, &[], [-2.0, 0.0]);
+            a = advance(a, oa.v, oa.omega, 0.01);
+            b = advance(b, ob.v, ob.omega, 0.01);
+            min_d = min_d.min((a[0] - b[0]).hypot(a[1] - b[1]));
+        }
+        assert!(min_d >= p.cfg.safety_distance_m - 1e-3, "closest {min_d}");
+        // And without sensing each other they would have met.
+        let (mut a, mut b) = ([-0.6, 0.0, 0.0], [0.6, 0.01, std::f64::consts::PI]);
+        let mut fa = SafetyFilter::new(&p);
+        let mut fb = SafetyFilter::new(&p);
+        let mut blind = f64::INFINITY;
+        for k in 0..300 {
+            let oa = fa.filter(&sense(k, a, &[]), &[], [2.0, 0.0]);
+            let ob = fb.filter(&sense(k, b, &[]), &[], [-2.0, 0.0]);
+            a = advance(a, oa.v, oa.omega, 0.01);
+            b = advance(b, ob.v, ob.omega, 0.01);
+            blind = blind.min((a[0] - b[0]).hypot(a[1] - b[1]));
+        }
+        assert!(blind < 0.05, "blind robots met: {blind}");
     }
 
     /// Two robots driven head-on at full speed, each filtering against the other's beacon of
