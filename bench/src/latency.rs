@@ -272,7 +272,8 @@ fn fleet_recv(a: &Args) -> Result<()> {
     let mut rec = Recorder::new(a);
     ready(out)?;
     'outer: loop {
-        let _ = listener.timed_wait(|_| {}, SHELL_WAIT);
+        // The robot shell's wait (`robot::shell::run_with`).
+        services::wait_for_notification(&listener, SHELL_WAIT);
         // `robot::shell::drain_beacons`, line for line.
         loop {
             let b = match sub.receive() {

@@ -164,7 +164,7 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             }
         }
         if missing > 0 {
-            let _ = wake.timed_wait(|_| {}, WORLD_WAIT);
+            services::wait_for_notification(&wake, WORLD_WAIT);
             if started.elapsed() > Duration::from_secs(120)
                 || ipc_types::lifecycle::termination_requested()
             {
@@ -268,7 +268,9 @@ fn wait(listener: &Listener<Ipc>, spin: Duration, ready: impl Fn() -> bool) {
             core::hint::spin_loop();
         }
     }
-    let _ = listener.timed_wait(|_| {}, WORLD_WAIT.min(ROBOT_WAIT));
+    // The fleet's own wait (`ipc_types::services::wait_for_notification`), so that the raw
+    // loop has the fleet's wake-up strategy.
+    services::wait_for_notification(listener, WORLD_WAIT.min(ROBOT_WAIT));
 }
 
 /// Runs one raw robot until the world says stop.
@@ -330,7 +332,7 @@ pub fn robot(a: &RobotArgs) -> Result<()> {
                 core::hint::spin_loop();
             }
         }
-        let _ = sense_wake.timed_wait(|_| {}, ROBOT_WAIT);
+        services::wait_for_notification(&sense_wake, ROBOT_WAIT);
         let mut got = false;
         while let Ok(Some(s)) = sense.receive() {
             let f = *s.payload();

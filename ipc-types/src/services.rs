@@ -665,3 +665,38 @@ mod tests {
         assert_eq!(robot_node_name(&run, r).as_str(), "fleet/r1/robot/3");
     }
 }
+
+/// Waits until `listener` has a notification or `limit` has passed, then takes every
+/// notification waiting (without looking at them). Returns whether any came.
+///
+/// Not iceoryx2's `Listener::timed_wait`: on Linux that sets `SO_RCVTIMEO` on the listener's
+/// socket, and the kernel rounds that timeout up to its own tick — on a 250 Hz kernel a wait of
+/// 0.2 ms or 1 ms lasted 8 ms, so every short wait (a realtime tick's last milliseconds, the
+/// tunnel's polling) overslept by several milliseconds. `ppoll` on the listener's file
+/// descriptor sleeps on a high-resolution timer instead (measured here: 0.2 ms asked, 0.28 ms
+/// slept). No allocation.
+pub fn wait_for_notification(
+    listener: &iceoryx2::port::listener::Listener<Ipc>,
+    limit: std::time::Duration,
+) -> bool {
+    use iceoryx2::prelude::FileDescriptorBased;
+    // SAFETY: the descriptor belongs to `listener`, which outlives this call; ppoll only reads
+    // it and writes `revents`.
+    let fd = unsafe { listener.file_descriptor().native_handle() };
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: limit.as_secs() as libc::time_t,
+        tv_nsec: limit.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: one valid pollfd, a valid timespec, no signal mask.
+    let ready = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+    let mut got = false;
+    if ready > 0 {
+        let _ = listener.try_wait(|_| got = true);
+    }
+    got
+}

@@ -35,6 +35,8 @@ use crate::inbox::Inbox;
 /// Ticks a neighbour may stay out of the candidate set before its subscription is dropped;
 /// the hysteresis keeps a robot at the edge of range from resubscribing every tick.
 const UNSUBSCRIBE_AFTER_TICKS: u64 = 200;
+/// Lockstep across hosts: how often a robot looks for the cross-host beacons it waits for.
+const CROSS_HOST_LOOK_EVERY: Duration = Duration::from_micros(200);
 /// Ticks between latency reports to the supervisor.
 const STATS_EVERY: u64 = 100;
 
@@ -138,9 +140,7 @@ pub fn run_with(args: &Args, hooks: &mut dyn Hooks) -> Result<()> {
     let mut last_frame = Instant::now();
     let silence = Duration::from_secs_f64(scenario.supervisor.lockstep_timeout_s * 2.0 + 2.0);
     loop {
-        let _ = shell
-            .sense_wake
-            .timed_wait(|_| {}, Duration::from_millis(100));
+        services::wait_for_notification(&shell.sense_wake, Duration::from_millis(100));
         if lifecycle::termination_requested() || lifecycle::parent_pid() != parent {
             break;
         }
@@ -514,10 +514,10 @@ impl Shell {
         let deadline = Instant::now() + self.cross_wait;
         while missing(self) && Instant::now() < deadline {
             // Nothing else can wake this robot within a lockstep tick (the next sense frame
-            // waits for its command), so the sense listener serves as a short timed wait.
-            let _ = self
-                .sense_wake
-                .timed_wait(|_| {}, Duration::from_micros(200));
+            // waits for its command), so it looks again every 0.2 ms. A sleep, not a listener's
+            // timed wait: that one (SO_RCVTIMEO) is rounded up to the kernel's tick, and on a
+            // 250 Hz kernel a 0.2 ms wait took 8 ms.
+            std::thread::sleep(CROSS_HOST_LOOK_EVERY);
             self.drain_beacons();
         }
     }

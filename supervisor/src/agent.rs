@@ -190,7 +190,7 @@ fn run_inner(args: &AgentArgs) -> Result<ExitCode> {
     if why.is_none() {
         let until = Instant::now() + Duration::from_millis(300);
         while Instant::now() < until && tunnel.poll_exit().is_none() {
-            let _ = ports.wake.timed_wait(|_| {}, Duration::from_millis(20));
+            services::wait_for_notification(&ports.wake, Duration::from_millis(20));
         }
     }
     tunnel.signal(libc::SIGTERM);
@@ -232,10 +232,7 @@ impl Agent<'_> {
     /// Serves orders until the end; `None` for a clean end, else why it stopped.
     fn serve(&mut self, tunnel: &mut ChildProc) -> Option<String> {
         loop {
-            let _ = self
-                .ports
-                .wake
-                .timed_wait(|_| {}, Duration::from_millis(20));
+            services::wait_for_notification(&self.ports.wake, Duration::from_millis(20));
             if lifecycle::termination_requested() {
                 return Some("interrupted (SIGINT or SIGTERM)".into());
             }

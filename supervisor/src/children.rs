@@ -22,6 +22,8 @@ pub enum Role {
     Run(u64),
     /// The run's tunnel to the other hosts (`fleet-tunnel`).
     Tunnel,
+    /// A `fleet agent` that `fleet bench scale --split` starts for its second host.
+    Agent,
 }
 
 impl std::fmt::Display for Role {
@@ -31,6 +33,7 @@ impl std::fmt::Display for Role {
             Role::Robot(i) => write!(f, "robot {i}"),
             Role::Run(seed) => write!(f, "run of seed {seed}"),
             Role::Tunnel => f.write_str("tunnel"),
+            Role::Agent => f.write_str("agent"),
         }
     }
 }

@@ -786,10 +786,7 @@ impl Session<'_> {
         let deadline = Instant::now() + grace;
         let mut news = Vec::new();
         while Instant::now() < deadline && self.hosts.iter().any(|h| !h.lost && !h.bye) {
-            let _ = self
-                .ports
-                .wake
-                .timed_wait(|_| {}, Duration::from_millis(10));
+            services::wait_for_notification(&self.ports.wake, Duration::from_millis(10));
             for h in &mut self.hosts {
                 h.tend(&self.scenario_text, grace, &mut news);
             }
@@ -820,10 +817,7 @@ impl Session<'_> {
         let connect_timeout = Duration::from_secs(30) + Duration::from_millis(500 * n);
         let mut last_resend = Instant::now();
         loop {
-            let _ = self
-                .ports
-                .wake
-                .timed_wait(|_| {}, Duration::from_millis(10));
+            services::wait_for_notification(&self.ports.wake, Duration::from_millis(10));
             if lifecycle::termination_requested() {
                 self.failure = Some("interrupted (SIGINT or SIGTERM to the supervisor)".into());
                 return;
@@ -886,7 +880,7 @@ impl Session<'_> {
                         format!("the world process {how}")
                     });
                 }
-                Role::World | Role::Run(_) | Role::Tunnel => {}
+                Role::World | Role::Run(_) | Role::Tunnel | Role::Agent => {}
                 Role::Robot(i) => self.on_robot_exit(i, status.success(), how),
             }
         }

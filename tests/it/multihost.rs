@@ -404,3 +404,50 @@ fn a_sigkilled_agent_s_robots_are_dead_for_good_and_host_b_is_clean_after_its_ne
     assert_nothing_left(&run);
     assert_nothing_left(&other);
 }
+
+#[test]
+fn bench_scale_reports_a_two_host_split_beside_the_one_host_figure() {
+    tunnel_bin();
+    let keep = support::out_dir(&support::run_id());
+    let out = support::run_fleet(&[
+        "bench",
+        "scale",
+        "--robots",
+        "4",
+        "--topology",
+        "all",
+        "--duration",
+        "1",
+        "--rounds",
+        "1",
+        "--no-raw",
+        "--split",
+        "--json",
+        "--keep",
+        keep.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let row = &doc[0];
+    assert!(row["ticks_per_s"].as_f64().unwrap() > 0.0, "{row}");
+    let split = &row["split"];
+    assert_eq!(split["hosts"], 2, "{row}");
+    assert_eq!(split["robots_on_b"], 2, "{row}");
+    assert!(split["ticks_per_s"].as_f64().unwrap() > 0.0, "{row}");
+    assert!(split["cross_host_p50_ns"].as_f64().unwrap() > 0.0, "{row}");
+    // The split run really ran robots 2 and 3 on host b, and completed.
+    let sum: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(keep.join("all-4").join("split").join("summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(sum["completed"], true, "{sum}");
+    for i in 0..4 {
+        let host = &sum["per_robot"][i]["host"];
+        assert_eq!(host.as_str() == Some("b"), i >= 2, "robot {i}: {host}");
+    }
+    assert_eq!(sum["hosts"][0]["lost"], false, "{sum}");
+}

@@ -184,7 +184,22 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
     let mut local = local_services(&prefix);
     let mut last_change = Instant::now();
     let mut last_discovery: Option<Instant> = None;
-    while !TERMINATE.load(Ordering::Relaxed) && parent_pid() == parent {
+    // The tunnel wakes when the peer sent something (the link's listener) and every `poll` to
+    // see what the local processes published, through a WaitSet: its interval is a timer with
+    // microsecond resolution. A listener's own timed wait (SO_RCVTIMEO) is rounded up to the
+    // kernel's tick, so on a 250 Hz kernel a 1 ms wait took 8 ms, and every hop across the
+    // tunnel waited that long.
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("cannot create the tunnel's wait set: {e:?}"))?;
+    let _interval = waitset
+        .attach_interval(poll)
+        .map_err(|e| anyhow::anyhow!("cannot attach the polling interval: {e:?}"))?;
+    let _peer = waitset
+        .attach_notification(&wake)
+        .map_err(|e| anyhow::anyhow!("cannot attach the wake listener: {e:?}"))?;
+    let mut turn = || {
         let every = if started.elapsed() < SETTLE || last_change.elapsed() < SETTLE {
             fast
         } else {
@@ -206,9 +221,13 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
         if let Err(e) = tunnel.propagate() {
             tracing_warn(&format!("propagation failed: {e}"));
         }
-        // Woken at once when the peer sent something; else after one polling period, to see
-        // what the local processes published.
-        let _ = wake.timed_wait(|_| {}, poll);
+    };
+    while !TERMINATE.load(Ordering::Relaxed) && parent_pid() == parent {
+        turn();
+        let _ = waitset.wait_and_process_once(|_| {
+            let _ = wake.try_wait(|_| {});
+            CallbackProgression::Continue
+        });
     }
     Ok(())
 }

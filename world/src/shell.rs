@@ -273,7 +273,7 @@ impl Shell {
 
     /// Waits for the next wake-up (a command, a control message) or `limit`.
     fn wait(&self, limit: Duration) -> Result<(), Abort> {
-        let _ = self.wake.timed_wait(|_| {}, limit.min(WAIT_SLICE));
+        services::wait_for_notification(&self.wake, limit.min(WAIT_SLICE));
         if lifecycle::termination_requested() || lifecycle::parent_pid() != self.parent {
             return Err(Abort::Terminated);
         }

@@ -69,6 +69,11 @@ pub enum BenchCmd {
         /// Real runs and raw loops per size, taking turns; medians are reported.
         #[arg(long, default_value_t = 3)]
         rounds: u32,
+        /// Also run each size (from 2 robots) split over two hosts on this machine: the upper
+        /// half of the robots on host `b` (its own iceoryx2 prefix, a local `fleet agent`, the
+        /// run's Zenoh tunnel on loopback), reported beside the one-host figure.
+        #[arg(long)]
+        split: bool,
     },
     /// The pure hot path: ns per robot of a controller step and of a world step.
     Step {
@@ -173,8 +178,10 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             no_raw,
             keep,
             rounds,
+            split,
         } => {
             let spec = scale::ScaleSpec {
+                split,
                 robots,
                 topology,
                 record,
@@ -184,7 +191,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 rounds,
             };
             if !json {
-                println!("{}", scale::table_header());
+                println!("{}", scale::table_header(spec.split));
             }
             let rows = scale::measure(&spec, |row| {
                 if !json {

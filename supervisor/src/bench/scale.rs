@@ -45,6 +45,8 @@ pub struct ScaleSpec {
     pub keep: Option<PathBuf>,
     /// Turns of real run and raw loop per size.
     pub rounds: u32,
+    /// Also a real run split over two hosts on this machine, per round.
+    pub split: bool,
 }
 
 /// Runs every size and returns one JSON object per size.
@@ -78,22 +80,76 @@ struct RealRun {
     peaks: Peaks,
     links_heard: usize,
     mean_heard: f64,
+    /// Split runs: the cross-host beacon latency (half round trip), ns.
+    cross_host_p50_ns: Option<f64>,
+    cross_host_p99_ns: Option<f64>,
 }
 
 fn real_run(scenario: &Scenario, dir: &Path, record: bool) -> Result<RealRun> {
-    let n = scenario.robots.count;
-    let ticks = scenario.ticks();
-    let run_id = RunId::generate();
-    let sampler = Sampler::start(services::prefix(&run_id, None), SAMPLE_EVERY);
     let opts = RunOptions {
         out: dir.join("run"),
+        run_id: Some(RunId::generate()),
+        quiet: true,
+        robot_programs: Vec::new(),
+        record,
+        listen: String::new(),
+    };
+    measured_run(scenario, &opts)
+}
+
+/// The real run with the upper half of the robots on a second host, `b`, on this machine: its
+/// own iceoryx2 prefix, a `fleet agent` started here, the run's Zenoh tunnel on loopback.
+fn split_run(scenario: &Scenario, dir: &Path, record: bool) -> Result<RealRun> {
+    let n = scenario.robots.count;
+    let mut s = scenario.clone();
+    s.hosts = vec![ipc_types::scenario::Host {
+        name: "b".into(),
+        home: false,
+        robots: (n / 2..n).collect(),
+    }];
+    let run_id = RunId::generate();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let fleet = crate::children::bin_dir().join("fleet");
+    let run_arg = run_id.to_string();
+    let args: Vec<String> = [
+        "agent",
+        "--connect",
+        &endpoint,
+        "--run",
+        &run_arg,
+        "--host",
+        "b",
+    ]
+    .iter()
+    .map(|a| (*a).to_owned())
+    .collect();
+    let mut agent = crate::children::spawn(Role::Agent, &fleet, &args)?;
+    let opts = RunOptions {
+        out: dir.join("split"),
         run_id: Some(run_id),
         quiet: true,
         robot_programs: Vec::new(),
         record,
-        listen: "tcp/127.0.0.1:7447".into(),
+        listen: endpoint,
     };
-    let end = run::run(scenario, &opts);
+    let got = measured_run(&s, &opts);
+    // The agent leaves on the run's end order; it is killed if it has not within the limit.
+    let left = wait_all(std::slice::from_mut(&mut agent), Duration::from_secs(30));
+    let got = got?;
+    left.context("the split run's agent")?;
+    Ok(got)
+}
+
+/// Runs `scenario` with `opts` and reads what `bench scale` reports off its summary.
+fn measured_run(scenario: &Scenario, opts: &RunOptions) -> Result<RealRun> {
+    let n = scenario.robots.count;
+    let ticks = scenario.ticks();
+    let run_id = opts.run_id.clone().expect("bench runs have their id");
+    let sampler = Sampler::start(services::prefix(&run_id, None), SAMPLE_EVERY);
+    let end = run::run(scenario, opts);
     let peaks = sampler.finish();
     let end = end?;
     let summary: Value = serde_json::from_str(
@@ -116,6 +172,8 @@ fn real_run(scenario: &Scenario, dir: &Path, record: bool) -> Result<RealRun> {
         peaks,
         links_heard: links.len(),
         mean_heard: delivered as f64 / (ticks as f64 * n as f64),
+        cross_host_p50_ns: summary["latency_cross_host_ns"]["p50"].as_f64(),
+        cross_host_p99_ns: summary["latency_cross_host_ns"]["p99"].as_f64(),
     })
 }
 
@@ -143,13 +201,34 @@ fn one_size(spec: &ScaleSpec, n: u32, base: &Path) -> Result<Value> {
     // both alike; the medians are reported.
     let mut real = Vec::new();
     let mut raw = Vec::new();
+    let mut split = Vec::new();
     for _ in 0..spec.rounds.max(1) {
         real.push(real_run(&scenario, &dir, spec.record)?);
         if spec.raw {
             raw.push(raw_loop(&scenario, &dir, ticks)?);
         }
+        if spec.split && n >= 2 {
+            split.push(split_run(&scenario, &dir, spec.record)?);
+        }
     }
-    Ok(row(spec, &scenario, &real, &raw))
+    let mut row = row(spec, &scenario, &real, &raw);
+    if !split.is_empty() {
+        let tps: Vec<f64> = split.iter().map(|r| r.ticks_per_s).collect();
+        let pick = |f: &dyn Fn(&RealRun) -> Option<f64>| {
+            median(&split.iter().filter_map(f).collect::<Vec<_>>())
+        };
+        row["split"] = json!({
+            "hosts": 2,
+            "robots_on_b": n - n / 2,
+            "ticks_per_s": median(&tps),
+            "ticks_per_s_rounds": tps,
+            "startup_ms": pick(&|r| r.startup_ms),
+            "teardown_ms": pick(&|r| r.teardown_ms),
+            "cross_host_p50_ns": pick(&|r| r.cross_host_p50_ns),
+            "cross_host_p99_ns": pick(&|r| r.cross_host_p99_ns),
+        });
+    }
+    Ok(row)
 }
 
 /// One size's JSON object from its real runs and raw loops (the keys of `--json`).
@@ -262,9 +341,14 @@ pub fn raw_loop(scenario: &Scenario, dir: &Path, ticks: u64) -> Result<(Value, P
 }
 
 /// The human-readable table.
-pub fn table_header() -> String {
+pub fn table_header(split: bool) -> String {
+    let split = if split {
+        format!(" {:>10}", "2-host t/s")
+    } else {
+        String::new()
+    };
     format!(
-        "{:>6} {:>8} {:>10} {:>10} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6}",
+        "{:>6} {:>8} {:>10} {:>10} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6}{split}",
         "robots",
         "topology",
         "ticks/s",
@@ -291,8 +375,11 @@ pub fn table_row(r: &Value) -> String {
     }
     let f = |k: &str, p: usize| r[k].as_f64().map_or("-".to_owned(), |v| format!("{v:.p$}"));
     let u = |k: &str| r[k].as_u64().map_or("-".to_owned(), |v| v.to_string());
+    let split = r["split"]["ticks_per_s"]
+        .as_f64()
+        .map_or(String::new(), |v| format!(" {v:>10.0}"));
     format!(
-        "{:>6} {:>8} {:>10} {:>10} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6}",
+        "{:>6} {:>8} {:>10} {:>10} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6}{split}",
         u("robots"),
         r["topology"].as_str().unwrap_or(""),
         f("ticks_per_s", 0),
@@ -330,6 +417,7 @@ mod tests {
             raw: true,
             keep: None,
             rounds: 2,
+            split: false,
         };
         let scenario = super::super::paper3_like(8, Topology::All, 1.0).unwrap();
         let peaks = Peaks {
@@ -347,6 +435,8 @@ mod tests {
                 peaks,
                 links_heard: 56,
                 mean_heard: 7.0,
+                cross_host_p50_ns: None,
+                cross_host_p99_ns: None,
             })
             .collect();
         let raw = vec![
