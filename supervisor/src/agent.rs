@@ -126,6 +126,7 @@ pub fn run(args: &AgentArgs) -> ExitCode {
 }
 
 fn run_inner(args: &AgentArgs) -> Result<ExitCode> {
+    cleanup::remove_dead_agent_dirs();
     let cleaned = cleanup::remove_dead_runs();
     if !cleaned.prefixes.is_empty() {
         tracing::info!(

@@ -136,6 +136,34 @@ pub struct Cleaned {
     pub live: usize,
 }
 
+/// Removes the working folders (`$TMPDIR/fleet-agent-<run>-<host>`, the resolved scenario) that
+/// SIGKILLed agents left: those whose host prefix no live agent holds the lock of.
+pub fn remove_dead_agent_dirs() -> usize {
+    let tmp = std::env::temp_dir();
+    let mut removed = 0;
+    for name in file_names(&tmp) {
+        let Some(rest) = name.strip_prefix("fleet-agent-") else {
+            continue;
+        };
+        // Run ids and host names may both hold '-': every split that parses must be dead.
+        let prefixes: Vec<String> = rest
+            .match_indices('-')
+            .filter_map(|(i, _)| {
+                let run = ipc_types::ids::RunId::new(&rest[..i]).ok()?;
+                let host = ipc_types::ids::HostName::new(&rest[i + 1..]).ok()?;
+                Some(services::prefix(&run, Some(&host)))
+            })
+            .collect();
+        if !prefixes.is_empty()
+            && !prefixes.iter().any(|p| lock_is_held(p))
+            && fs::remove_dir_all(tmp.join(&name)).is_ok()
+        {
+            removed += 1;
+        }
+    }
+    removed
+}
+
 /// Removes every dead run's shared-memory files; leaves live runs alone.
 pub fn remove_dead_runs() -> Cleaned {
     let mut report = Cleaned::default();

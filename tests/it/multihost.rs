@@ -403,6 +403,11 @@ fn a_sigkilled_agent_s_robots_are_dead_for_good_and_host_b_is_clean_after_its_ne
     let _ = wait_for(&mut next, Duration::from_secs(60), "the next agent");
     assert_nothing_left(&run);
     assert_nothing_left(&other);
+    // Nor the killed agent's working folder (its copy of the scenario).
+    for r in [&run, &other] {
+        let dir = std::env::temp_dir().join(format!("fleet-agent-{r}-b"));
+        assert!(!dir.exists(), "{} was left", dir.display());
+    }
 }
 
 #[test]
