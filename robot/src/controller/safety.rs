@@ -300,8 +300,10 @@ impl SafetyFilter {
             // a robot gives another robot, but never less than the body radius.
             clearance: p.radius_m.max(0.5 * d_s),
             obstacles: p.obstacles.clone(),
+            // Two per robot heard or sensed (look-ahead point and body centre), one per dead
+            // robot and obstacle, four limits.
             cons: Vec::with_capacity(
-                MAX_ROBOTS + MAX_DEAD_OBSTACLES + MAX_SENSED + p.obstacles.len() + 4,
+                2 * (MAX_ROBOTS + MAX_SENSED) + MAX_DEAD_OBSTACLES + p.obstacles.len() + 4,
             ),
             reversing: false,
             dir: 1.0,
@@ -404,6 +406,42 @@ impl SafetyFilter {
         )
     }
 
+    /// The pair's barrier on the body centres, for the part of the command that moves the
+    /// centre: v along the heading. The look-ahead point's barrier alone can be met by turning
+    /// (ω moves the point sideways) while v creeps the body in: a robot chattering between
+    /// ±ω_max kept its point clear tick by tick and closed on a neighbour from 0.15 m to
+    /// contact (ring-9, seed 8). With u·e = v this is the half-plane ((a·e) e)·u ≥ b.
+    /// `silent`: the other robot is not answering, so this one takes all of the constraint,
+    /// with the other's held centre velocity `vj`; else half.
+    fn push_centre(
+        &mut self,
+        pose: [f64; 3],
+        pj: [f64; 2],
+        silent: bool,
+        vj: [f64; 2],
+        e: [f64; 2],
+        n: [f64; 2],
+    ) {
+        let (a, h) = pair_barrier([pose[0], pose[1]], pj, self.d_s);
+        let along = dot(a, e);
+        if along == 0.0 {
+            return;
+        }
+        let b = if silent {
+            -self.gamma * h + dot(a, vj)
+        } else {
+            -0.5 * self.gamma * h
+        };
+        self.push(
+            HalfPlane {
+                a: [along * e[0], along * e[1]],
+                b,
+            },
+            e,
+            n,
+        );
+    }
+
     fn push(&mut self, mut c: HalfPlane, e: [f64; 2], n: [f64; 2]) {
         // A barrier already broken (h < 0, b > 0) asks to be restored at no more than
         // RECOVERY_MPS along its normal: γh of a few millimetres of noise would otherwise ask
@@ -467,9 +505,10 @@ impl SafetyFilter {
             };
             let qj = [pj[0] + lj * pj[2].cos(), pj[1] + lj * pj[2].sin()];
             let (a, h) = pair_barrier(q, qj, reach);
-            let b = if stale > SILENT_AFTER_TICKS {
+            let silent = stale > SILENT_AFTER_TICKS;
+            let (sj, cj) = pj[2].sin_cos();
+            let b = if silent {
                 // All of it, with the held command of the silent robot.
-                let (sj, cj) = pj[2].sin_cos();
                 let (vj, wj) = (nb.velocity[0], nb.velocity[1]);
                 let uj = [vj * cj - lj * wj * sj, vj * sj + lj * wj * cj];
                 -gamma * h + dot(a, uj)
@@ -479,6 +518,12 @@ impl SafetyFilter {
             if dot(a, a) > 0.0 {
                 self.push(HalfPlane { a, b }, e, n);
             }
+            let centre_vj = if silent {
+                [nb.velocity[0] * cj, nb.velocity[0] * sj]
+            } else {
+                [0.0, 0.0]
+            };
+            self.push_centre(pose, [pj[0], pj[1]], silent, centre_vj, e, n);
         }
         // Robots it senses but does not hear: each takes half of the pair's constraint, as with
         // a neighbour it hears (they do not hear it either: links are symmetric), from the
@@ -499,6 +544,7 @@ impl SafetyFilter {
                     n,
                 );
             }
+            self.push_centre(pose, [s[0], s[1]], false, [0.0, 0.0], e, n);
         }
         // Dead robots: discs that do not move.
         for d in sense.dead {
