@@ -254,3 +254,37 @@ fn a_ring_team_that_hears_only_its_ring_neighbours_gathers_without_contacts() {
         assert_eq!(s["all_reached"], true, "{controller}: {s}");
     }
 }
+
+#[test]
+fn a_robot_turning_back_and_forth_does_not_creep_into_a_robot_it_only_senses() {
+    // ring-9, seed 8, gradient with a liar: robots 0 and 5 sense but do not hear each other.
+    // With a barrier on the look-ahead points only, robot 0 chattered between ±ω_max, kept its
+    // point clear tick by tick and crept its body from 0.15 m to contact (6 contacts). The
+    // body-centre barrier keeps them apart; lockstep makes this exact.
+    let id = run_id();
+    let out = out_dir(&id);
+    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/ring-9.toml");
+    let r = run_fleet(&[
+        "run",
+        scenario,
+        "--seed",
+        "8",
+        "--controller",
+        "gradient",
+        "--set",
+        r#"faults=[{kind="byzantine", robot=2, from_s=0.0, lie="fixed", value=[2.0, -2.0], light_value=10.0}]"#,
+        "--set",
+        "controller.resilience_f=1",
+        "--out",
+        out.to_str().unwrap(),
+        "--run-id",
+        &id,
+        "--no-plots",
+        "--quiet",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let s = summary(&out);
+    assert_eq!(s["collisions"], 0, "{s}");
+    let closest = s["min_pair_distance_m"].as_f64().unwrap();
+    assert!(closest > 0.14, "closest pair {closest} m");
+}
