@@ -127,14 +127,7 @@ pub fn run(args: &AgentArgs) -> ExitCode {
 
 fn run_inner(args: &AgentArgs) -> Result<ExitCode> {
     cleanup::remove_dead_agent_dirs();
-    let cleaned = cleanup::remove_dead_runs();
-    if !cleaned.prefixes.is_empty() {
-        tracing::info!(
-            "removed {} files of {} dead run(s)",
-            cleaned.files,
-            cleaned.prefixes.len()
-        );
-    }
+    cleanup::remove_dead_runs_logged();
     let prefix = services::prefix(&args.run, Some(&args.host));
     let lock = cleanup::RunLock::acquire(&prefix).with_context(|| {
         format!(
@@ -343,18 +336,7 @@ impl Agent<'_> {
     }
 
     fn spawn(&mut self, i: u32, incarnation: u32) {
-        let mut args = vec![
-            "--run".into(),
-            self.args.run.to_string(),
-            "--robot".into(),
-            i.to_string(),
-            "--scenario".into(),
-            self.scenario_path.display().to_string(),
-        ];
-        if incarnation > 0 {
-            args.push("--restart".into());
-            args.push(incarnation.to_string());
-        }
+        let args = children::robot_args(&self.args.run, i, &self.scenario_path, incarnation);
         match children::spawn(
             Role::Robot(i),
             &children::bin_dir().join("fleet-robot"),

@@ -60,6 +60,29 @@ pub fn bin_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("."))
 }
 
+/// The command line of robot `i` of `run` (incarnation 0 is its first start), the same on
+/// every host: `fleet-robot --run RUN --robot I --scenario FILE [--restart N]`.
+pub fn robot_args(
+    run: &ipc_types::ids::RunId,
+    i: u32,
+    scenario: &Path,
+    incarnation: u32,
+) -> Vec<String> {
+    let mut args = vec![
+        "--run".into(),
+        run.to_string(),
+        "--robot".into(),
+        i.to_string(),
+        "--scenario".into(),
+        scenario.display().to_string(),
+    ];
+    if incarnation > 0 {
+        args.push("--restart".into());
+        args.push(incarnation.to_string());
+    }
+    args
+}
+
 /// The `fleet-tunnel` binary: `$FLEET_TUNNEL`, else next to the others ([`bin_dir`]).
 pub fn tunnel_bin() -> PathBuf {
     match std::env::var_os("FLEET_TUNNEL") {

@@ -164,6 +164,19 @@ pub fn remove_dead_agent_dirs() -> usize {
     removed
 }
 
+/// [`remove_dead_runs`], saying what it removed (at `info`): what every `fleet run` and
+/// `fleet agent` does first.
+pub fn remove_dead_runs_logged() {
+    let cleaned = remove_dead_runs();
+    if !cleaned.prefixes.is_empty() {
+        tracing::info!(
+            "removed {} files of {} dead run(s)",
+            cleaned.files,
+            cleaned.prefixes.len()
+        );
+    }
+}
+
 /// Removes every dead run's shared-memory files; leaves live runs alone.
 pub fn remove_dead_runs() -> Cleaned {
     let mut report = Cleaned::default();

@@ -221,14 +221,7 @@ pub fn run(scenario: &Scenario, opts: &RunOptions) -> Result<RunEnd> {
 pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -> Result<RunEnd> {
     let scenario = scenario.resolved();
     let n = scenario.robots.count as usize;
-    let cleaned = cleanup::remove_dead_runs();
-    if !cleaned.prefixes.is_empty() {
-        tracing::info!(
-            "removed {} files of {} dead run(s)",
-            cleaned.files,
-            cleaned.prefixes.len()
-        );
-    }
+    cleanup::remove_dead_runs_logged();
     let run_id = opts.run_id.clone().unwrap_or_else(RunId::generate);
     let prefix = services::prefix(&run_id, None);
     let lock = cleanup::RunLock::acquire(&prefix)
@@ -653,18 +646,7 @@ impl Session<'_> {
             .find(|(id, _)| *id == i)
             .map(|(_, p)| p.clone())
             .unwrap_or_else(|| children::bin_dir().join("fleet-robot"));
-        let mut args = vec![
-            "--run".into(),
-            self.run_id.to_string(),
-            "--robot".into(),
-            i.to_string(),
-            "--scenario".into(),
-            self.scenario_path.display().to_string(),
-        ];
-        if incarnation > 0 {
-            args.push("--restart".into());
-            args.push(incarnation.to_string());
-        }
+        let args = children::robot_args(&self.run_id, i, &self.scenario_path, incarnation);
         let child = children::spawn(Role::Robot(i), &program, &args)?;
         let r = &mut self.robots[i as usize];
         r.exited = None;

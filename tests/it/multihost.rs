@@ -75,23 +75,9 @@ fn host_files(run: &str, host: &str) -> Vec<PathBuf> {
     );
     let mut out = Vec::new();
     for root in ["/dev/shm", "/tmp/iceoryx2"] {
-        collect(Path::new(root), &p, &mut out);
+        support::collect(Path::new(root), &p, &mut out);
     }
     out
-}
-
-fn collect(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
-    let Ok(rd) = std::fs::read_dir(dir) else {
-        return;
-    };
-    for e in rd.flatten() {
-        let path = e.path();
-        if path.is_dir() {
-            collect(&path, prefix, out);
-        } else if e.file_name().to_string_lossy().starts_with(prefix) {
-            out.push(path);
-        }
-    }
 }
 
 /// Nothing of the run is left: no process, no file of either prefix.

@@ -158,7 +158,8 @@ pub fn shm_files(run_id: &str) -> Vec<PathBuf> {
     out
 }
 
-fn collect(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
+/// Every file under `dir` (recursively) whose name starts with `prefix`, into `out`.
+pub fn collect(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
     let Ok(rd) = std::fs::read_dir(dir) else {
         return;
     };
