@@ -179,6 +179,9 @@ impl Shell {
         }
         let run = args.run.clone();
         let host = scenario.host_of(me);
+        let cross: Vec<bool> = (0..robots as u32)
+            .map(|j| scenario.host_of(j) != host)
+            .collect();
         let cfg = services::config(&run, host.as_ref(), robots);
         let node = NodeBuilder::new()
             .name(&services::robot_node_name(&run, args.robot))
@@ -278,10 +281,8 @@ impl Shell {
             stats: Box::new(LatencyStats::zeroed(me)),
             set_up: false,
             frames: 0,
-            cross: (0..robots as u32)
-                .map(|j| scenario.host_of(j) != host)
-                .collect(),
-            any_cross: (0..robots as u32).any(|j| scenario.host_of(j) != host),
+            any_cross: cross.iter().any(|&c| c),
+            cross,
             echo_due: vec![None; robots],
             echo_next: 0,
             cross_wait: Duration::from_secs_f64(

@@ -69,15 +69,10 @@ fn wait_for(child: &mut Child, limit: Duration, what: &str) -> std::process::Exi
 
 /// Files of host `host`'s prefix of a run in /dev/shm and /tmp/iceoryx2.
 fn host_files(run: &str, host: &str) -> Vec<PathBuf> {
-    let p = services::prefix(
+    support::prefix_files(&services::prefix(
         &RunId::new(run).unwrap(),
         Some(&HostName::new(host).unwrap()),
-    );
-    let mut out = Vec::new();
-    for root in ["/dev/shm", "/tmp/iceoryx2"] {
-        support::collect(Path::new(root), &p, &mut out);
-    }
-    out
+    ))
 }
 
 /// Nothing of the run is left: no process, no file of either prefix.

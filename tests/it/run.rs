@@ -226,29 +226,33 @@ fn two_fleets_at_once_both_complete_and_never_see_each_other() {
     }
 }
 
+/// `fleet run scenarios/ring-9.toml` with `args` and no plots; its summary.
+fn run_ring_9(args: &[&str]) -> serde_json::Value {
+    let id = run_id();
+    let out = out_dir(&id);
+    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/ring-9.toml");
+    let mut all = vec!["run", scenario];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&[
+        "--out",
+        out.to_str().unwrap(),
+        "--run-id",
+        &id,
+        "--no-plots",
+        "--quiet",
+    ]);
+    let r = run_fleet(&all);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    summary(&out)
+}
+
 /// Robots that do not hear each other still sense each other: a ring of nine whose members
 /// hear only their two ring neighbours gathers at the source without a single contact (before
 /// range sensing this run had 38).
 #[test]
 fn a_ring_team_that_hears_only_its_ring_neighbours_gathers_without_contacts() {
-    let id = run_id();
-    let out = out_dir(&id);
-    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/ring-9.toml");
     for controller in ["nm-ssc", "gradient"] {
-        let r = run_fleet(&[
-            "run",
-            scenario,
-            "--controller",
-            controller,
-            "--out",
-            out.to_str().unwrap(),
-            "--run-id",
-            &id,
-            "--no-plots",
-            "--quiet",
-        ]);
-        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-        let s = summary(&out);
+        let s = run_ring_9(&["--controller", controller]);
         assert_eq!(s["collisions"], 0, "{controller}: {s}");
         assert_eq!(s["obstacle_collisions"], 0, "{controller}: {s}");
         assert_eq!(s["all_reached"], true, "{controller}: {s}");
@@ -261,12 +265,7 @@ fn a_robot_turning_back_and_forth_does_not_creep_into_a_robot_it_only_senses() {
     // With a barrier on the look-ahead points only, robot 0 chattered between ±ω_max, kept its
     // point clear tick by tick and crept its body from 0.15 m to contact (6 contacts). The
     // body-centre barrier keeps them apart; lockstep makes this exact.
-    let id = run_id();
-    let out = out_dir(&id);
-    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/ring-9.toml");
-    let r = run_fleet(&[
-        "run",
-        scenario,
+    let s = run_ring_9(&[
         "--seed",
         "8",
         "--controller",
@@ -275,15 +274,7 @@ fn a_robot_turning_back_and_forth_does_not_creep_into_a_robot_it_only_senses() {
         r#"faults=[{kind="byzantine", robot=2, from_s=0.0, lie="fixed", value=[2.0, -2.0], light_value=10.0}]"#,
         "--set",
         "controller.resilience_f=1",
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "--no-plots",
-        "--quiet",
     ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let s = summary(&out);
     assert_eq!(s["collisions"], 0, "{s}");
     let closest = s["min_pair_distance_m"].as_f64().unwrap();
     assert!(closest > 0.14, "closest pair {closest} m");

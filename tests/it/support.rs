@@ -150,16 +150,20 @@ pub fn prefix(run_id: &str) -> String {
 /// Files of a run's prefix in /dev/shm (iceoryx2's root, `/dev/shm/iceoryx2`, included) and
 /// in iceoryx2's default root /tmp/iceoryx2 (recursively).
 pub fn shm_files(run_id: &str) -> Vec<PathBuf> {
-    let p = prefix(run_id);
+    prefix_files(&prefix(run_id))
+}
+
+/// Files of an iceoryx2 prefix in /dev/shm and /tmp/iceoryx2 (recursively).
+pub fn prefix_files(prefix: &str) -> Vec<PathBuf> {
     let mut out = Vec::new();
     for root in ["/dev/shm", "/tmp/iceoryx2"] {
-        collect(Path::new(root), &p, &mut out);
+        collect(Path::new(root), prefix, &mut out);
     }
     out
 }
 
 /// Every file under `dir` (recursively) whose name starts with `prefix`, into `out`.
-pub fn collect(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
+fn collect(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
     let Ok(rd) = std::fs::read_dir(dir) else {
         return;
     };
