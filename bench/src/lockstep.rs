@@ -8,6 +8,13 @@
 //!
 //! Services live under the bench run's prefix with iceoryx2's default settings (port limits
 //! raised to the fleet's size, as the fleet raises them).
+//!
+//! The neighbour sets are the world's near table at tick 0 (*static*), or, with `--replay`, the
+//! near table of every tick of a recorded fleet run of the same scenario (lockstep, so the
+//! robots move exactly as in the run measured beside): the raw world hands each robot its row
+//! in the sense frame, as the fleet's world does, and a `--follow` robot subscribes and
+//! unsubscribes as a fleet robot does (robot::shell, `UNSUBSCRIBE_AFTER_TICKS`), so a
+//! gathering swarm's growing neighbour sets cost the raw loop what they cost the fleet.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -26,6 +33,7 @@ use ipc_types::robot_to_world::{Command, CMD_HELLO};
 use ipc_types::scenario::Scenario;
 use ipc_types::services::{self, Ipc};
 use ipc_types::world_to_robot::{SenseFrame, SENSE_STOP};
+use robot::shell::UNSUBSCRIBE_AFTER_TICKS;
 
 /// The world's single wait, as in `world::shell`.
 const WORLD_WAIT: Duration = Duration::from_millis(50);
@@ -58,6 +66,10 @@ pub struct WorldArgs {
     /// The fleet's resolved scenario (for the neighbour count in the result).
     #[arg(long)]
     pub scenario: PathBuf,
+    /// A trajectory.csv of a lockstep fleet run of this scenario with `record_every = 1`: hand
+    /// each robot the near row of every tick computed from it (else the tick-0 row throughout).
+    #[arg(long)]
+    pub replay: Option<PathBuf>,
 }
 
 /// `raw-robot`.
@@ -79,6 +91,9 @@ pub struct RobotArgs {
     /// Spin this long polling before each blocking wait, microseconds (0: block at once).
     #[arg(long, default_value_t = 0)]
     pub spin_us: u64,
+    /// Follow the near row of each sense frame as a fleet robot does (with a `--replay` world).
+    #[arg(long)]
+    pub follow: bool,
 }
 
 fn name(s: String) -> Result<ServiceName> {
@@ -174,6 +189,21 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     }
     let connected_ms = started.elapsed().as_secs_f64() * 1e3;
     let links: u32 = near_table(&a.scenario)?.iter().map(bits::count).sum();
+    let replay = match &a.replay {
+        Some(p) => replayed_near(&a.scenario, p)?,
+        None => vec![near_table(&a.scenario)?],
+    };
+    let distinct: usize = {
+        let mut seen = vec![bits::EMPTY; n];
+        for rows in &replay {
+            for (s, r) in seen.iter_mut().zip(rows) {
+                for (w, b) in s.iter_mut().zip(r) {
+                    *w |= *b;
+                }
+            }
+        }
+        seen.iter().map(|r| bits::count(r) as usize).sum()
+    };
 
     let mut pending = vec![false; n];
     let mut t0 = Instant::now();
@@ -181,8 +211,9 @@ pub fn world(a: &WorldArgs) -> Result<()> {
         if k == a.warmup {
             t0 = Instant::now();
         }
+        let near = &replay[(k as usize).min(replay.len() - 1)];
         for (i, p) in ports.iter().enumerate() {
-            send_frame(p, i, k, 0);
+            send_frame(p, i, k, 0, &near[i]);
             pending[i] = true;
         }
         let mut left = n;
@@ -214,7 +245,7 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     }
     let secs = t0.elapsed().as_secs_f64();
     for (i, p) in ports.iter().enumerate() {
-        send_frame(p, i, a.ticks, SENSE_STOP);
+        send_frame(p, i, a.ticks, SENSE_STOP, &bits::EMPTY);
     }
     let timed = a.ticks.saturating_sub(a.warmup);
     let doc = serde_json::json!({
@@ -224,6 +255,8 @@ pub fn world(a: &WorldArgs) -> Result<()> {
         "ticks_per_s": timed as f64 / secs,
         "connected_ms": connected_ms,
         "links": links,
+        "distinct_links": distinct,
+        "replayed_ticks": a.replay.as_ref().map(|_| replay.len()),
         "world_rss_kib": crate::vm_hwm_kib(),
     });
     std::fs::write(&a.out, doc.to_string())
@@ -245,11 +278,64 @@ fn near_table(scenario: &Path) -> Result<Vec<RobotBits>> {
     Ok(world::sim::Sim::new(&s, &starts).near().to_vec())
 }
 
-fn send_frame(p: &Port, i: usize, k: u64, flags: u32) {
+/// The near table of every tick of a recorded run (`trajectory.csv`, one row per robot and
+/// tick, ticks in order) of `scenario`, computed as the fleet's world computes it.
+fn replayed_near(scenario: &Path, trajectory: &Path) -> Result<Vec<Vec<RobotBits>>> {
+    let text = std::fs::read_to_string(scenario)
+        .with_context(|| format!("cannot read {}", scenario.display()))?;
+    let s: Scenario = toml::from_str(&text)
+        .with_context(|| format!("{} is not a resolved scenario", scenario.display()))?;
+    let n = s.robots.count as usize;
+    let csv = std::fs::read_to_string(trajectory)
+        .with_context(|| format!("cannot read {}", trajectory.display()))?;
+    let mut links = world::links::Links::new(&s.comms, n, s.robots.v_max, s.dt_s);
+    let mut poses = vec![[0.0; 3]; n];
+    let mut alive = vec![true; n];
+    let mut out = Vec::new();
+    let mut filled = 0;
+    for (line_no, line) in csv.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let bad = || {
+            anyhow!(
+                "{}:{}: not a trajectory row",
+                trajectory.display(),
+                line_no + 1
+            )
+        };
+        if f.len() < 9 {
+            return Err(bad());
+        }
+        let i: usize = f[1].parse().map_err(|_| bad())?;
+        if i != filled || i >= n {
+            return Err(anyhow!(
+                "{}:{}: robot {i} where robot {filled} was due (record_every must be 1)",
+                trajectory.display(),
+                line_no + 1
+            ));
+        }
+        for (d, v) in poses[i].iter_mut().zip(&f[2..5]) {
+            *d = v.parse().map_err(|_| bad())?;
+        }
+        alive[i] = f[8] == "1";
+        filled += 1;
+        if filled == n {
+            links.update(&poses, &alive, &s.obstacles);
+            out.push(links.near().to_vec());
+            filled = 0;
+        }
+    }
+    if out.is_empty() {
+        return Err(anyhow!("{}: no complete tick", trajectory.display()));
+    }
+    Ok(out)
+}
+
+fn send_frame(p: &Port, i: usize, k: u64, flags: u32, near: &RobotBits) {
     if let Ok(sample) = p.sense.loan_uninit() {
         let mut f = SenseFrame::zeroed(i as u32);
         f.tick = k;
         f.flags = flags;
+        f.near = *near;
         f.stamp_ns = monotonic_ns();
         let _ = sample.write_payload(f).send();
     }
@@ -300,14 +386,16 @@ pub fn robot(a: &RobotArgs) -> Result<()> {
         .notifier_builder()
         .create()
         .map_err(|e| anyhow!("world notifier: {e:?}"))?;
-    let mut subs = Vec::with_capacity(hears.len());
+    // Robot j's subscription and the last tick j was a candidate, as in robot::shell.
+    let mut subs: Vec<Option<(Subscriber<Ipc, Beacon, ()>, u64)>> = (0..n).map(|_| None).collect();
+    let subscribe = |j: usize| -> Result<Subscriber<Ipc, Beacon, ()>> {
+        pubsub::<Beacon>(&node, format!("bench/raw/beacon/{j}"))?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow!("beacon subscriber {j}: {e:?}"))
+    };
     for &j in &hears {
-        subs.push(
-            pubsub::<Beacon>(&node, format!("bench/raw/beacon/{j}"))?
-                .subscriber_builder()
-                .create()
-                .map_err(|e| anyhow!("beacon subscriber {j}: {e:?}"))?,
-        );
+        subs[j] = Some((subscribe(j)?, 0));
     }
     let spin = Duration::from_micros(a.spin_us);
     let send_cmd = |tick: u64, flags: u32| {
@@ -342,8 +430,18 @@ pub fn robot(a: &RobotArgs) -> Result<()> {
                 return Ok(());
             }
             started = true;
+            if a.follow {
+                for (j, slot) in subs.iter_mut().enumerate() {
+                    let Some((_, last_near)) = slot else { continue };
+                    if bits::get(&f.near, j) {
+                        *last_near = f.tick;
+                    } else if f.tick.saturating_sub(*last_near) > UNSUBSCRIBE_AFTER_TICKS {
+                        *slot = None;
+                    }
+                }
+            }
             heard.clear();
-            for sub in &subs {
+            for (sub, _) in subs.iter().flatten() {
                 while let Ok(Some(b)) = sub.receive() {
                     heard.push(*b.payload());
                 }
@@ -356,6 +454,14 @@ pub fn robot(a: &RobotArgs) -> Result<()> {
                 let _ = sample.write_payload(b).send();
             }
             send_cmd(f.tick, 0);
+            // New subscriptions after the command, as the fleet robot opens them.
+            if a.follow {
+                for j in bits::iter(&f.near) {
+                    if j != me && j < n && subs[j].is_none() {
+                        subs[j] = Some((subscribe(j)?, f.tick));
+                    }
+                }
+            }
         }
         if got {
             last_heard = Instant::now();
@@ -371,5 +477,47 @@ pub fn robot(a: &RobotArgs) -> Result<()> {
         if ipc_types::lifecycle::termination_requested() {
             return Ok(());
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_types::scenario::Topology;
+
+    /// Two robots 2 m apart come within range at the second recorded tick: the replay gives
+    /// each the other as a candidate from that tick on, as the world's near table does.
+    #[test]
+    fn a_replay_follows_the_near_table_as_the_robots_move() {
+        let dir = std::env::temp_dir().join(format!("fleet-replay-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut s = Scenario::default();
+        s.robots.count = 2;
+        s.comms.topology = Topology::Range;
+        s.comms.range_m = 0.5;
+        s.obstacles.clear();
+        let s = s.resolved();
+        let scen = dir.join("s.toml");
+        std::fs::write(&scen, toml::to_string(&s).unwrap()).unwrap();
+        let traj = dir.join("trajectory.csv");
+        std::fs::write(
+            &traj,
+            "sim_time_s,robot,x,y,theta,v,omega,light,alive\n\
+             0,0,-1,0,0,0,0,0,1\n0,1,1,0,0,0,0,0,1\n\
+             0.01,0,-0.2,0,0,0,0,0,1\n0.01,1,0.2,0,0,0,0,0,1\n",
+        )
+        .unwrap();
+        let near = replayed_near(&scen, &traj).unwrap();
+        assert_eq!(near.len(), 2);
+        assert!(!bits::get(&near[0][0], 1) && !bits::get(&near[0][1], 0));
+        assert!(bits::get(&near[1][0], 1) && bits::get(&near[1][1], 0));
+        // A row out of order is refused, not guessed at.
+        std::fs::write(
+            &traj,
+            "sim_time_s,robot,x,y,theta,v,omega,light,alive\n0,1,1,0,0,0,0,0,1\n",
+        )
+        .unwrap();
+        assert!(replayed_near(&scen, &traj).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -34,7 +34,7 @@ use crate::inbox::Inbox;
 
 /// Ticks a neighbour may stay out of the candidate set before its subscription is dropped;
 /// the hysteresis keeps a robot at the edge of range from resubscribing every tick.
-const UNSUBSCRIBE_AFTER_TICKS: u64 = 200;
+pub const UNSUBSCRIBE_AFTER_TICKS: u64 = 200;
 /// Lockstep across hosts: how often a robot looks for the cross-host beacons it waits for.
 const CROSS_HOST_LOOK_EVERY: Duration = Duration::from_micros(200);
 /// Ticks between latency reports to the supervisor.

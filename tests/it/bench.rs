@@ -143,6 +143,19 @@ fn bench_scale_prints_a_row_per_size_with_recording_when_asked() {
             assert!(v.is_null() || v.as_u64().is_some(), "{k}: {row}");
         }
         assert_eq!(row["recorded"], true);
+        // `range` sets change as the robots move: the raw loop replays them from an untimed
+        // recorded run, and the loop over the tick-0 sets runs beside it.
+        assert_eq!(row["raw_replayed"], true, "{row}");
+        assert!(row["raw_static_ticks_per_s"].as_f64().is_some(), "{row}");
+        assert!(row["ratio_static"].as_f64().is_some(), "{row}");
+        let distinct = row["raw_distinct_links"].as_u64().expect("distinct links");
+        assert!(distinct >= row["raw_links"].as_u64().unwrap(), "{row}");
+        let topology = keep.join(format!("range-{n}")).join("topology");
+        assert!(
+            topology.join("trajectory.csv").exists(),
+            "{}",
+            topology.display()
+        );
         let run = keep.join(format!("range-{n}")).join("run");
         assert!(run.join("trajectory.csv").exists(), "{}", run.display());
         assert!(run.join("run.mcap").exists(), "{}", run.display());

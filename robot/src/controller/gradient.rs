@@ -21,6 +21,8 @@
 //! plane and no estimate, it falls back to the ESC baseline ([`Esc`], with gradient's own
 //! dither tunables), whose washout runs every tick so that it is ready.
 
+use std::cell::OnceCell;
+
 use ipc_types::MAX_ROBOTS;
 
 use super::esc::Esc;
@@ -30,32 +32,66 @@ use super::{Clock, Controller, Neighbour, Output, Params, Sense};
 
 /// Solves the n×n system `a x = b` by Gaussian elimination with partial pivoting; `None`
 /// when a pivot is negligible against the matrix's scale.
-pub fn solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
-    let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
-    if !(scale > 0.0 && scale.is_finite()) {
-        return None;
-    }
-    for k in 0..N {
-        let p = (k..N).max_by(|&i, &j| a[i][k].abs().total_cmp(&a[j][k].abs()))?;
-        if a[p][k].abs() <= 1e-13 * scale {
+pub fn solve<const N: usize>(a: [[f64; N]; N], b: [f64; N]) -> Option<[f64; N]> {
+    Lu::factor(a)?.solve(b)
+}
+
+/// The elimination of [`solve`] kept for many right-hand sides: the same pivots, multipliers
+/// and order of operations, so `Lu::factor(a)?.solve(b)` is bit for bit `solve(a, b)` at the
+/// cost of the back substitution only (O(N²) instead of O(N³) per right-hand side).
+#[derive(Debug, Clone, Copy)]
+pub struct Lu<const N: usize> {
+    /// The eliminated matrix: its upper triangle is U.
+    u: [[f64; N]; N],
+    /// `f[k][i]`: the multiple of row k taken from row i at step k.
+    f: [[f64; N]; N],
+    /// `pivot[k]`: the row swapped with row k at step k.
+    pivot: [usize; N],
+}
+
+impl<const N: usize> Lu<N> {
+    /// Eliminates `a`; `None` when a pivot is negligible against the matrix's scale.
+    pub fn factor(mut a: [[f64; N]; N]) -> Option<Lu<N>> {
+        let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+        if !(scale > 0.0 && scale.is_finite()) {
             return None;
         }
-        a.swap(k, p);
-        b.swap(k, p);
-        for i in k + 1..N {
-            let f = a[i][k] / a[k][k];
-            for j in k..N {
-                a[i][j] -= f * a[k][j];
+        let mut f = [[0.0; N]; N];
+        let mut pivot = [0; N];
+        for k in 0..N {
+            let p = (k..N).max_by(|&i, &j| a[i][k].abs().total_cmp(&a[j][k].abs()))?;
+            if a[p][k].abs() <= 1e-13 * scale {
+                return None;
             }
-            b[i] -= f * b[k];
+            a.swap(k, p);
+            pivot[k] = p;
+            for i in k + 1..N {
+                let m = a[i][k] / a[k][k];
+                f[k][i] = m;
+                for j in k..N {
+                    a[i][j] -= m * a[k][j];
+                }
+            }
         }
+        Some(Lu { u: a, f, pivot })
     }
-    let mut x = [0.0; N];
-    for k in (0..N).rev() {
-        let s: f64 = (k + 1..N).map(|j| a[k][j] * x[j]).sum();
-        x[k] = (b[k] - s) / a[k][k];
+
+    /// The solution of `a x = b` for the factored `a`; `None` unless it is finite.
+    pub fn solve(&self, mut b: [f64; N]) -> Option<[f64; N]> {
+        for k in 0..N {
+            b.swap(k, self.pivot[k]);
+            for i in k + 1..N {
+                b[i] -= self.f[k][i] * b[k];
+            }
+        }
+        let a = &self.u;
+        let mut x = [0.0; N];
+        for k in (0..N).rev() {
+            let s: f64 = (k + 1..N).map(|j| a[k][j] * x[j]).sum();
+            x[k] = (b[k] - s) / a[k][k];
+        }
+        x.iter().all(|v| v.is_finite()).then_some(x)
     }
-    x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
 /// The smaller eigenvalue of the symmetric 2×2 matrix [[a, b], [b, d]].
@@ -512,12 +548,19 @@ struct Slot {
 /// nothing about the shape, as they should. Old readings fade with the distance the robot
 /// itself travels (by its commands, which position noise does not blur), not with time: a
 /// robot at rest keeps what it has learned instead of letting it fade into a degenerate fit.
+///
+/// The fit is solved once per change of its readings: [`fitted`](Self::fitted) keeps its
+/// result (and the eliminations of its normal matrices, for the variances that
+/// [`misfit`](Self::misfit) and [`candidate`](Self::candidate) need) until the next
+/// [`add`](Self::add) or [`fade`](Self::fade).
 #[derive(Debug, Clone)]
 pub struct QuadFit {
     origin: Option<[f64; 2]>,
     slots: Vec<Slot>,
     active: Vec<usize>,
     last: [f64; 2],
+    /// The fit of the readings as they are, once asked for.
+    cache: OnceCell<Option<Fitted>>,
 }
 
 impl Default for QuadFit {
@@ -527,6 +570,7 @@ impl Default for QuadFit {
             slots: vec![Slot::default(); MAX_ROBOTS + 1],
             active: Vec::with_capacity(MAX_ROBOTS + 1),
             last: [0.0; 2],
+            cache: OnceCell::new(),
         }
     }
 }
@@ -543,6 +587,7 @@ struct Normal {
 impl QuadFit {
     /// Multiplies the weight of everything so far by `factor` ∈ [0, 1].
     pub fn fade(&mut self, factor: f64) {
+        self.cache.take();
         let f = factor.clamp(0.0, 1.0);
         for &k in &self.active {
             let s = &mut self.slots[k];
@@ -566,6 +611,7 @@ impl QuadFit {
             return;
         }
         let w = w.min(1.0);
+        self.cache.take();
         let o = *self.origin.get_or_insert(p);
         let f = features8(p, theta, o);
         if self.slots[slot].m[0][0] == 0.0 && !self.active.contains(&slot) {
@@ -589,6 +635,7 @@ impl QuadFit {
     /// are a linear map T of those about the old one, so M ← T M Tᵀ and y ← T y.
     fn recentre(&mut self, o: [f64; 2]) {
         let Some(old) = self.origin else { return };
+        self.cache.take();
         let d = [old[0] - o[0], old[1] - o[1]];
         let mut t = [[0.0; NF]; NF];
         for (i, row) in t.iter_mut().enumerate() {
@@ -656,15 +703,21 @@ impl QuadFit {
 
     /// The fit: the isotropic model, or the full one where the readings reject the isotropic
     /// one ([`ANISOTROPY_F`]); `None` while the readings determine neither.
-    fn fitted(&self) -> Option<Fitted> {
+    fn fitted(&self) -> Option<&Fitted> {
+        self.cache.get_or_init(|| self.fit()).as_ref()
+    }
+
+    fn fit(&self) -> Option<Fitted> {
         self.origin?;
         let n = self.normal();
         if n.w < NF as f64 {
             return None;
         }
         let (m6, y6) = isotropic(&n.m, &n.y);
-        let t6 = solve(m6, y6);
-        let t8 = solve(n.m, n.y);
+        let lu6 = Lu::factor(m6);
+        let lu8 = Lu::factor(n.m);
+        let t6 = lu6.as_ref().and_then(|lu| lu.solve(y6));
+        let t8 = lu8.as_ref().and_then(|lu| lu.solve(n.y));
         let rss = |t: &[f64], y: &[f64]| {
             (n.zz - t.iter().zip(y).map(|(a, b)| a * b).sum::<f64>()).max(0.0)
         };
@@ -686,8 +739,8 @@ impl QuadFit {
                 theta: t8?,
                 rss,
                 dof,
-                n,
                 full: true,
+                lu: Elim::Full(lu8?),
             })
         } else {
             let (rss, dof) = iso?;
@@ -695,8 +748,8 @@ impl QuadFit {
                 theta: expand(&t6?),
                 rss,
                 dof,
-                n,
                 full: false,
+                lu: Elim::Isotropic(lu6?),
             })
         }
     }
@@ -766,7 +819,6 @@ impl QuadFit {
         // own residuals hold its misfit, which would excuse itself.
         let s2 = noise_std.max(1e-6).powi(2);
         let spread2 = s2 * (1.0 + 1.0 / OFFSET_PRIOR_READINGS);
-        let (m6, _) = isotropic(&fit.n.m, &fit.n.y);
         scratch.clear();
         for ((p, &h), &k) in pts.iter().zip(headings).zip(keep) {
             if !k || scratch.len() == scratch.capacity() {
@@ -779,12 +831,7 @@ impl QuadFit {
             // median takes out): σ² fᵀ M⁻¹ f.
             let mut f = features8([p[0], p[1]], h, o);
             f[0] = 0.0;
-            let var = if fit.full {
-                solve(fit.n.m, f).map(|v| (0..NF).map(|i| f[i] * v[i]).sum::<f64>())
-            } else {
-                let fi = [0.0, f[1], f[2], f[3] + f[5], f[6], f[7]];
-                solve(m6, fi).map(|v| (0..NI).map(|i| fi[i] * v[i]).sum::<f64>())
-            };
+            let var = fit.lu.quadratic_form(f);
             let sd = (spread2 + s2 * var.unwrap_or(f64::INFINITY).max(0.0)).sqrt();
             scratch.push([e, sd]);
         }
@@ -833,7 +880,6 @@ impl QuadFit {
         let d = [at[0] - o[0], at[1] - o[1]];
         // Columns ∂H/∂h_k · d for h_xx, h_xy, h_yy.
         let dh = [[2.0 * d[0], 0.0], [d[1], d[0]], [0.0, 2.0 * d[1]]];
-        let (m6, _) = isotropic(&fit.n.m, &fit.n.y);
         let mut var = 0.0;
         for row in inv {
             let mut j = [0.0; NF];
@@ -842,15 +888,7 @@ impl QuadFit {
             for (k, col) in dh.iter().enumerate() {
                 j[3 + k] = -(row[0] * col[0] + row[1] * col[1]);
             }
-            var += if fit.full {
-                let v = solve(fit.n.m, j)?;
-                (0..NF).map(|i| j[i] * v[i]).sum::<f64>()
-            } else {
-                // The isotropic curvature c stands for h_xx and h_yy.
-                let ji = [j[0], j[1], j[2], j[3] + j[5], j[6], j[7]];
-                let v = solve(m6, ji)?;
-                (0..NI).map(|i| ji[i] * v[i]).sum::<f64>()
-            };
+            var += fit.lu.quadratic_form(j)?;
         }
         let std_m = (sigma2 * var).max(0.0).sqrt();
         // The largest curvature, λ = uᵀ H u with u its unit eigenvector (∂λ/∂h = uᵀ ∂H u),
@@ -871,14 +909,7 @@ impl QuadFit {
         jl[3] = 2.0 * u[0] * u[0];
         jl[4] = 2.0 * u[0] * u[1];
         jl[5] = 2.0 * u[1] * u[1];
-        let var_l = if fit.full {
-            let v = solve(fit.n.m, jl)?;
-            (0..NF).map(|i| jl[i] * v[i]).sum::<f64>()
-        } else {
-            let ji = [0.0, 0.0, 0.0, jl[3] + jl[5], 0.0, 0.0];
-            let v = solve(m6, ji)?;
-            (0..NI).map(|i| ji[i] * v[i]).sum::<f64>()
-        };
+        let var_l = fit.lu.quadratic_form(jl)?;
         if lambda + PEAK_CURVATURE_Z * (sigma2 * var_l).max(0.0).sqrt() >= 0.0 {
             return None;
         }
@@ -905,14 +936,42 @@ const NI: usize = 6;
 pub const ANISOTROPY_F: f64 = 7.0;
 
 /// A solved [`QuadFit`].
+#[derive(Debug, Clone)]
 struct Fitted {
     /// The solution in the full parameters.
     theta: [f64; NF],
     rss: f64,
     dof: f64,
-    n: Normal,
     /// The full quadratic (else the isotropic one).
     full: bool,
+    /// The elimination of the normal matrix of the model fitted.
+    lu: Elim,
+}
+
+/// The eliminated normal matrix M of a [`Fitted`] model.
+#[derive(Debug, Clone, Copy)]
+enum Elim {
+    Full(Lu<NF>),
+    Isotropic(Lu<NI>),
+}
+
+impl Elim {
+    /// jᵀ M⁻¹ j for `j` in the full parameters (the isotropic curvature c stands for h_xx and
+    /// h_yy, whose entries it sums; h_xy has none): a parameter combination's variance over
+    /// σ². `None` if the solve is not finite.
+    fn quadratic_form(&self, j: [f64; NF]) -> Option<f64> {
+        match self {
+            Elim::Full(lu) => {
+                let v = lu.solve(j)?;
+                Some((0..NF).map(|i| j[i] * v[i]).sum::<f64>())
+            }
+            Elim::Isotropic(lu) => {
+                let ji = [j[0], j[1], j[2], j[3] + j[5], j[6], j[7]];
+                let v = lu.solve(ji)?;
+                Some((0..NI).map(|i| ji[i] * v[i]).sum::<f64>())
+            }
+        }
+    }
 }
 
 /// The normal equations of the isotropic model: c stands for h_xx and h_yy, h_xy is zero.

@@ -4,10 +4,17 @@
 //! For each size N: a real `fleet run` of a paper-3-like scenario with N robots (in this
 //! process, as `fleet run` does it, recording off unless `--record`), and then the bare
 //! lockstep loop of `fleet-bench-peer raw-world` / `raw-robot` with the same number of
-//! processes, the same neighbour sets (the world's near table at tick 0), the same payloads and
-//! the same wake-ups, without physics, control, validation, truth or recording. A sampler
-//! thread reads the world's and robot 0's peak resident memory and counts the run's files
-//! while each runs.
+//! processes, the same neighbour sets, the same payloads and the same wake-ups, without
+//! physics, control, validation, truth or recording. A sampler thread reads the world's and
+//! robot 0's peak resident memory and counts the run's files while each runs.
+//!
+//! The neighbour sets of `range` change as the robots move (they seek one source and gather).
+//! So for `range` one more, untimed, run of the same scenario records every tick's poses
+//! (lockstep: the robots move exactly as in the timed runs), and the raw loop replays the near
+//! table of every tick from it, subscribing and unsubscribing as the fleet's robots do: that is
+//! `raw_ticks_per_s`, the ceiling for this fleet's shape as it changes. The raw loop over the
+//! tick-0 sets, which never change, runs beside it: `raw_static_ticks_per_s`. With `all` and
+//! `ring` the sets never change, and the two are one.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -199,19 +206,29 @@ fn one_size(spec: &ScaleSpec, n: u32, base: &Path) -> Result<Value> {
     std::fs::create_dir_all(&dir)?;
     // The real fleet and the raw loop take turns, so that a machine that gets busier slows
     // both alike; the medians are reported.
+    let replay = if spec.raw && spec.topology == Topology::Range {
+        Some(topology_run(&scenario, &dir)?)
+    } else {
+        None
+    };
     let mut real = Vec::new();
     let mut raw = Vec::new();
+    let mut raw_static = Vec::new();
     let mut split = Vec::new();
     for _ in 0..spec.rounds.max(1) {
         real.push(real_run(&scenario, &dir, spec.record)?);
         if spec.raw {
-            raw.push(raw_loop(&scenario, &dir, ticks)?);
+            raw.push(raw_loop(&scenario, &dir, ticks, replay.as_deref())?);
+            if replay.is_some() {
+                raw_static.push(raw_loop(&scenario, &dir, ticks, None)?);
+            }
         }
         if spec.split && n >= 2 {
             split.push(split_run(&scenario, &dir, spec.record)?);
         }
     }
-    let mut row = row(spec, &scenario, &real, &raw);
+    let static_rows = if replay.is_some() { &raw_static } else { &raw };
+    let mut row = row(spec, &scenario, &real, &raw, static_rows);
     if !split.is_empty() {
         let tps: Vec<f64> = split.iter().map(|r| r.ticks_per_s).collect();
         let pick = |f: &dyn Fn(&RealRun) -> Option<f64>| {
@@ -231,8 +248,37 @@ fn one_size(spec: &ScaleSpec, n: u32, base: &Path) -> Result<Value> {
     Ok(row)
 }
 
-/// One size's JSON object from its real runs and raw loops (the keys of `--json`).
-fn row(spec: &ScaleSpec, scenario: &Scenario, real: &[RealRun], raw: &[(Value, Peaks)]) -> Value {
+/// The untimed run of `scenario` that records every tick's poses for the raw loop to replay;
+/// returns its trajectory.csv.
+fn topology_run(scenario: &Scenario, dir: &Path) -> Result<PathBuf> {
+    let mut s = scenario.clone();
+    s.record_every = 1;
+    let out = dir.join("topology");
+    let opts = RunOptions {
+        out: out.clone(),
+        run_id: Some(RunId::generate()),
+        quiet: true,
+        robot_programs: Vec::new(),
+        record: true,
+        listen: String::new(),
+    };
+    let end = run::run(&s, &opts).context("the topology run")?;
+    if end.code != 0 {
+        return Err(anyhow!("the topology run failed (exit {})", end.code));
+    }
+    Ok(out.join("trajectory.csv"))
+}
+
+/// One size's JSON object from its real runs, its raw loops over the neighbour sets as they
+/// change (`raw`) and over the tick-0 sets (`raw_static`; the same loops where the sets do not
+/// change) — the keys of `--json`.
+fn row(
+    spec: &ScaleSpec,
+    scenario: &Scenario,
+    real: &[RealRun],
+    raw: &[(Value, Peaks)],
+    raw_static: &[(Value, Peaks)],
+) -> Value {
     let n = scenario.robots.count;
     let ticks = scenario.ticks();
     let tps: Vec<f64> = real.iter().map(|r| r.ticks_per_s).collect();
@@ -240,8 +286,13 @@ fn row(spec: &ScaleSpec, scenario: &Scenario, real: &[RealRun], raw: &[(Value, P
         .iter()
         .filter_map(|(r, _)| r["ticks_per_s"].as_f64())
         .collect();
+    let static_tps: Vec<f64> = raw_static
+        .iter()
+        .filter_map(|(r, _)| r["ticks_per_s"].as_f64())
+        .collect();
     let ticks_per_s = median(&tps).unwrap_or(f64::NAN);
     let raw_median = median(&raw_tps);
+    let static_median = median(&static_tps);
     let pick = |f: &dyn Fn(&RealRun) -> Option<f64>| {
         median(&real.iter().filter_map(f).collect::<Vec<_>>())
     };
@@ -255,6 +306,11 @@ fn row(spec: &ScaleSpec, scenario: &Scenario, real: &[RealRun], raw: &[(Value, P
         "ticks_per_s": ticks_per_s,
         "raw_ticks_per_s": raw_median,
         "ratio": raw_median.map(|r| ticks_per_s / r),
+        "raw_static_ticks_per_s": static_median,
+        "ratio_static": static_median.map(|r| ticks_per_s / r),
+        "raw_static_ticks_per_s_rounds": static_tps,
+        "raw_replayed": first_raw.map(|r| !r["replayed_ticks"].is_null()),
+        "raw_distinct_links": first_raw.map(|r| r["distinct_links"].clone()),
         "rtf": ticks_per_s * scenario.dt_s,
         "startup_ms": pick(&|r| r.startup_ms),
         "teardown_ms": pick(&|r| r.teardown_ms),
@@ -280,7 +336,12 @@ fn row(spec: &ScaleSpec, scenario: &Scenario, real: &[RealRun], raw: &[(Value, P
 }
 
 /// The bare lockstep loop of `scenario`'s shape; returns the raw world's result and peaks.
-pub fn raw_loop(scenario: &Scenario, dir: &Path, ticks: u64) -> Result<(Value, Peaks)> {
+pub fn raw_loop(
+    scenario: &Scenario,
+    dir: &Path,
+    ticks: u64,
+    replay: Option<&Path>,
+) -> Result<(Value, Peaks)> {
     let n = scenario.robots.count as usize;
     let run = RunId::generate();
     let prefix = services::prefix(&run, None);
@@ -293,39 +354,41 @@ pub fn raw_loop(scenario: &Scenario, dir: &Path, ticks: u64) -> Result<(Value, P
     let s = |v: &str| v.to_owned();
     let mut kids = Vec::with_capacity(n + 1);
     let started = (|| -> Result<()> {
-        kids.push(spawn_peer(
-            Role::World,
-            &[
-                s("raw-world"),
+        let mut world = vec![
+            s("raw-world"),
+            s("--run"),
+            run.to_string(),
+            s("--robots"),
+            n.to_string(),
+            s("--ticks"),
+            (ticks + RAW_WARMUP).to_string(),
+            s("--warmup"),
+            RAW_WARMUP.to_string(),
+            s("--out"),
+            out.display().to_string(),
+            s("--scenario"),
+            scen.display().to_string(),
+        ];
+        if let Some(p) = replay {
+            world.extend([s("--replay"), p.display().to_string()]);
+        }
+        kids.push(spawn_peer(Role::World, &world)?);
+        for i in 0..n {
+            let mut robot = vec![
+                s("raw-robot"),
                 s("--run"),
                 run.to_string(),
+                s("--robot"),
+                i.to_string(),
                 s("--robots"),
                 n.to_string(),
-                s("--ticks"),
-                (ticks + RAW_WARMUP).to_string(),
-                s("--warmup"),
-                RAW_WARMUP.to_string(),
-                s("--out"),
-                out.display().to_string(),
                 s("--scenario"),
                 scen.display().to_string(),
-            ],
-        )?);
-        for i in 0..n {
-            kids.push(spawn_peer(
-                Role::Robot(i as u32),
-                &[
-                    s("raw-robot"),
-                    s("--run"),
-                    run.to_string(),
-                    s("--robot"),
-                    i.to_string(),
-                    s("--robots"),
-                    n.to_string(),
-                    s("--scenario"),
-                    scen.display().to_string(),
-                ],
-            )?);
+            ];
+            if replay.is_some() {
+                robot.push(s("--follow"));
+            }
+            kids.push(spawn_peer(Role::Robot(i as u32), &robot)?);
         }
         Ok(())
     })();
@@ -348,11 +411,13 @@ pub fn table_header(split: bool) -> String {
         String::new()
     };
     format!(
-        "{:>6} {:>8} {:>10} {:>10} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6}{split}",
+        "{:>6} {:>8} {:>10} {:>10} {:>6} {:>10} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6}{split}",
         "robots",
         "topology",
         "ticks/s",
         "raw t/s",
+        "ratio",
+        "static t/s",
         "ratio",
         "rtf",
         "start ms",
@@ -379,12 +444,14 @@ pub fn table_row(r: &Value) -> String {
         .as_f64()
         .map_or(String::new(), |v| format!(" {v:>10.0}"));
     format!(
-        "{:>6} {:>8} {:>10} {:>10} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6}{split}",
+        "{:>6} {:>8} {:>10} {:>10} {:>6} {:>10} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6}{split}",
         u("robots"),
         r["topology"].as_str().unwrap_or(""),
         f("ticks_per_s", 0),
         f("raw_ticks_per_s", 0),
         f("ratio", 2),
+        f("raw_static_ticks_per_s", 0),
+        f("ratio_static", 2),
         f("rtf", 1),
         f("startup_ms", 0),
         f("teardown_ms", 0),
@@ -449,7 +516,7 @@ mod tests {
                 peaks,
             ),
         ];
-        let r = row(&spec, &scenario, &real, &raw);
+        let r = row(&spec, &scenario, &real, &raw, &raw);
         for key in [
             "robots",
             "topology",
