@@ -576,6 +576,9 @@ pub enum Restart {
     Always,
 }
 
+/// The most `supervisor.spin_us` may be: a tenth of a second of spinning per wait.
+pub const MAX_SPIN_US: u32 = 100_000;
+
 /// `[supervisor]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -592,6 +595,11 @@ pub struct SupervisorCfg {
     pub lockstep_timeout_s: f64,
     /// Robots whose death ends the run with exit 1.
     pub required: Vec<u32>,
+    /// Microseconds the world and every robot poll for their next message before they block
+    /// on its event: 0 (the default) blocks at once. Spin-then-block, for small fleets with a
+    /// core to spare per process; on a machine with fewer cores than processes it slows the
+    /// fleet (docs/benchmarks.md).
+    pub spin_us: u32,
 }
 
 impl Default for SupervisorCfg {
@@ -603,6 +611,7 @@ impl Default for SupervisorCfg {
             restart_delay_s: 0.0,
             lockstep_timeout_s: 10.0,
             required: Vec::new(),
+            spin_us: 0,
         }
     }
 }
@@ -1235,6 +1244,12 @@ impl Scenario {
             p.push(problem(
                 "supervisor.lockstep_timeout_s",
                 "must be a positive number of seconds",
+            ));
+        }
+        if s.spin_us > MAX_SPIN_US {
+            p.push(problem(
+                "supervisor.spin_us",
+                format!("must be at most {MAX_SPIN_US} microseconds (0: block at once)"),
             ));
         }
         for (i, &id) in s.required.iter().enumerate() {

@@ -700,3 +700,32 @@ pub fn wait_for_notification(
     }
     got
 }
+
+/// Spin-then-block: polls `ready` (a look into shared memory, no system call) for up to `spin`,
+/// then, unless it said yes, waits on `listener` as [`wait_for_notification`] does. `spin` zero
+/// (the fleet's default, `supervisor.spin_us`) blocks at once. Spinning buys the wake-up's
+/// latency (a kernel wake-up and a context switch per hop) for a core kept busy: worth it only
+/// with a core to spare for every spinning process. Returns whether anything is ready.
+#[inline]
+pub fn spin_then_wait(
+    listener: &iceoryx2::port::listener::Listener<Ipc>,
+    spin: std::time::Duration,
+    mut ready: impl FnMut() -> bool,
+    limit: std::time::Duration,
+) -> bool {
+    if !spin.is_zero() {
+        let until = std::time::Instant::now() + spin.min(limit);
+        loop {
+            if ready() {
+                // Take the notifications that came with it, so the next wait blocks.
+                let _ = listener.try_wait(|_| {});
+                return true;
+            }
+            if std::time::Instant::now() >= until {
+                break;
+            }
+            core::hint::spin_loop();
+        }
+    }
+    wait_for_notification(listener, limit)
+}

@@ -139,8 +139,14 @@ pub fn run_with(args: &Args, hooks: &mut dyn Hooks) -> Result<()> {
     shell.send_cmd(0, 0.0, 0.0, None, CMD_HELLO);
     let mut last_frame = Instant::now();
     let silence = Duration::from_secs_f64(scenario.supervisor.lockstep_timeout_s * 2.0 + 2.0);
+    let spin = Duration::from_micros(u64::from(scenario.supervisor.spin_us));
     loop {
-        services::wait_for_notification(&shell.sense_wake, Duration::from_millis(100));
+        services::spin_then_wait(
+            &shell.sense_wake,
+            spin,
+            || shell.sense_sub.has_samples().unwrap_or(false),
+            Duration::from_millis(100),
+        );
         if lifecycle::termination_requested() || lifecycle::parent_pid() != parent {
             break;
         }

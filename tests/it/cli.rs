@@ -113,6 +113,13 @@ fn check_accepts_a_good_scenario_and_refuses_a_bad_override() {
     let bad = run_fleet(&["check", "paper-3", "--set", "dt_s=-1"]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--set dt_s=-1"));
+    let spin = run_fleet(&["check", "paper-3", "--set", "supervisor.spin_us=200000"]);
+    assert_eq!(spin.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&spin.stderr);
+    assert!(
+        err.contains("supervisor.spin_us") && err.contains("at most"),
+        "{err}"
+    );
     let missing = run_fleet(&["check", "no-such-scenario"]);
     assert_eq!(missing.status.code(), Some(2));
 }

@@ -93,10 +93,13 @@ fn paper_3_runs_to_completion_and_writes_every_key_and_column() {
     assert!(shm_files(&id).is_empty(), "{:?}", shm_files(&id));
 }
 
+/// The second run spins before it blocks (`supervisor.spin_us`): how a process waits must not
+/// change a lockstep result.
 #[test]
 fn the_same_seed_gives_byte_identical_trajectories() {
-    let runs: Vec<_> = (0..2)
-        .map(|_| {
+    let runs: Vec<_> = ["supervisor.spin_us=0", "supervisor.spin_us=300"]
+        .iter()
+        .map(|spin| {
             let id = run_id();
             let out = out_dir(&id);
             let r = run_fleet(&[
@@ -104,6 +107,8 @@ fn the_same_seed_gives_byte_identical_trajectories() {
                 "paper-3",
                 "--seed",
                 "5",
+                "--set",
+                spin,
                 "--out",
                 out.to_str().unwrap(),
                 "--run-id",

@@ -271,6 +271,27 @@ impl Shell {
         let _ = self.truth_wake.notify();
     }
 
+    /// Lockstep: waits for the next command of a robot in `pending` (spinning first for
+    /// `supervisor.spin_us`, then blocking on the wake-up event), a control message, or `limit`.
+    fn wait_commands(&self, limit: Duration, pending: &[bool]) -> Result<(), Abort> {
+        let spin = Duration::from_micros(u64::from(self.scenario.supervisor.spin_us));
+        services::spin_then_wait(
+            &self.wake,
+            spin,
+            || {
+                self.robots
+                    .iter()
+                    .zip(pending)
+                    .any(|(r, &p)| p && r.cmd.has_samples().unwrap_or(false))
+            },
+            limit.min(WAIT_SLICE),
+        );
+        if lifecycle::termination_requested() || lifecycle::parent_pid() != self.parent {
+            return Err(Abort::Terminated);
+        }
+        Ok(())
+    }
+
     /// Waits for the next wake-up (a command, a control message) or `limit`.
     fn wait(&self, limit: Duration) -> Result<(), Abort> {
         services::wait_for_notification(&self.wake, limit.min(WAIT_SLICE));
@@ -563,7 +584,7 @@ impl Shell {
                         pending[i] = false;
                     }
                 }
-                self.wait(timeout.saturating_sub(since.elapsed()))?;
+                self.wait_commands(timeout.saturating_sub(since.elapsed()), &pending)?;
             }
             // Deaths nobody planned: the supervisor decides about restarts before the clock
             // goes on, so that what follows is the same on every run.

@@ -74,6 +74,10 @@ pub enum BenchCmd {
         /// run's Zenoh tunnel on loopback), reported beside the one-host figure.
         #[arg(long)]
         split: bool,
+        /// Spin-then-block: the world and the robots of the real runs (`supervisor.spin_us`)
+        /// and the processes of the raw loop poll this many microseconds before they block.
+        #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(..=i64::from(ipc_types::scenario::MAX_SPIN_US)))]
+        spin_us: u32,
     },
     /// The pure hot path: ns per robot of a controller step and of a world step.
     Step {
@@ -179,9 +183,11 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             keep,
             rounds,
             split,
+            spin_us,
         } => {
             let spec = scale::ScaleSpec {
                 split,
+                spin_us,
                 robots,
                 topology,
                 record,

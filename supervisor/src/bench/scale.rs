@@ -54,6 +54,8 @@ pub struct ScaleSpec {
     pub rounds: u32,
     /// Also a real run split over two hosts on this machine, per round.
     pub split: bool,
+    /// Spin-then-block, microseconds (0: block at once), in the real runs and the raw loop.
+    pub spin_us: u32,
 }
 
 /// Runs every size and returns one JSON object per size.
@@ -200,7 +202,8 @@ pub fn median(v: &[f64]) -> Option<f64> {
 }
 
 fn one_size(spec: &ScaleSpec, n: u32, base: &Path) -> Result<Value> {
-    let scenario = super::paper3_like(n, spec.topology, spec.duration_s)?;
+    let mut scenario = super::paper3_like(n, spec.topology, spec.duration_s)?;
+    scenario.supervisor.spin_us = spec.spin_us;
     let ticks = scenario.ticks();
     let dir = base.join(format!("{}-{n}", super::topology_name(spec.topology)));
     std::fs::create_dir_all(&dir)?;
@@ -306,6 +309,7 @@ fn row(
         "ticks_per_s": ticks_per_s,
         "raw_ticks_per_s": raw_median,
         "ratio": raw_median.map(|r| ticks_per_s / r),
+        "spin_us": scenario.supervisor.spin_us,
         "raw_static_ticks_per_s": static_median,
         "ratio_static": static_median.map(|r| ticks_per_s / r),
         "raw_static_ticks_per_s_rounds": static_tps,
@@ -368,6 +372,8 @@ pub fn raw_loop(
             out.display().to_string(),
             s("--scenario"),
             scen.display().to_string(),
+            s("--spin-us"),
+            scenario.supervisor.spin_us.to_string(),
         ];
         if let Some(p) = replay {
             world.extend([s("--replay"), p.display().to_string()]);
@@ -384,6 +390,8 @@ pub fn raw_loop(
                 n.to_string(),
                 s("--scenario"),
                 scen.display().to_string(),
+                s("--spin-us"),
+                scenario.supervisor.spin_us.to_string(),
             ];
             if replay.is_some() {
                 robot.push(s("--follow"));
@@ -485,6 +493,7 @@ mod tests {
             keep: None,
             rounds: 2,
             split: false,
+            spin_us: 0,
         };
         let scenario = super::super::paper3_like(8, Topology::All, 1.0).unwrap();
         let peaks = Peaks {
