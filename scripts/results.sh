@@ -36,10 +36,10 @@ for scen in paper-3 paper-7; do
 done
 
 # Scenarios the controllers were not tuned on (criterion 5): the first three were the
-# development set of the controllers' generalisation (docs/results.md says how), the last two
-# were written and frozen before any controller ran on them.
+# development set of the controllers' generalisation (docs/results.md says how), the other five
+# were written and frozen before any controller ran on them (two, then three more).
 UNTUNED_SEEDS=${UNTUNED_SEEDS:-1..30}
-for scen in cluttered-4 lamp-12 offset-gaussian-5 far-lamp-6 ring-9; do
+for scen in cluttered-4 lamp-12 offset-gaussian-5 far-lamp-6 ring-9 tilted-5 wide-gauss-8 low-lamp-7; do
   file=scenarios/$scen.toml
   usweep() { # name args...
     local name=$1

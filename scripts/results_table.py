@@ -68,8 +68,11 @@ def main():
         ("cluttered-4", "development set"),
         ("lamp-12", "development set"),
         ("offset-gaussian-5", "development set"),
-        ("far-lamp-6", "held out"),
-        ("ring-9", "held out"),
+        ("far-lamp-6", "held out, first set"),
+        ("ring-9", "held out, first set"),
+        ("tilted-5", "held out, second set"),
+        ("wide-gauss-8", "held out, second set"),
+        ("low-lamp-7", "held out, second set"),
     ]
     if untuned_seeds and any((base / u).exists() for u, _ in untuned):
         body += [
@@ -79,7 +82,8 @@ def main():
             f"Seeds {untuned_seeds} of each scenario file in `scenarios/` (lockstep, release "
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
-            "written and frozen before any controller ran on them.",
+            "written and frozen before any controller ran on them (the first set before the "
+            "previous revision's runs, the second before this revision's).",
         ]
         for u, role in untuned:
             if (base / u).exists():
