@@ -4,6 +4,11 @@
 #
 #   scripts/results.sh                 # all of it (about 30 minutes on 2 cores)
 #   SEEDS=1..10 UNTUNED_SEEDS=1..5 scripts/results.sh     # a quick look
+#   UNTUNED="tilted-5 low-lamp-7" scripts/results.sh      # only these untuned scenarios
+#
+# With UNTUNED set, the paper sweeps are skipped and only the listed scenarios are swept; the
+# tables are built from every sweep in $OUT, so the others come from the previous full run —
+# which is right only if the controllers have not changed since.
 #
 # The sweeps land in $OUT (default runs/results); docs/results.md is rewritten between its
 # "results:begin" and "results:end" markers, the discussion around them is left alone.
@@ -24,7 +29,9 @@ sweep() { # name scenario args...
   "$F" sweep "$scen" --seeds "$SEEDS" --out "$OUT/$scen/$name" --quiet "$@"
 }
 
-for scen in paper-3 paper-7; do
+PAPER="paper-3 paper-7"
+if [ -n "${UNTUNED:-}" ]; then PAPER=""; fi
+for scen in $PAPER; do
   sweep esc "$scen" --controller esc
   sweep nm-ssc "$scen" --controller nm-ssc
   sweep nm-ssc-no-nc "$scen" --controller nm-ssc --set controller.noise_cancellation=false
@@ -39,7 +46,7 @@ done
 # development set of the controllers' generalisation (docs/results.md says how), the other five
 # were written and frozen before any controller ran on them (two, then three more).
 UNTUNED_SEEDS=${UNTUNED_SEEDS:-1..30}
-for scen in cluttered-4 lamp-12 offset-gaussian-5 far-lamp-6 ring-9 tilted-5 wide-gauss-8 low-lamp-7; do
+for scen in ${UNTUNED:-cluttered-4 lamp-12 offset-gaussian-5 far-lamp-6 ring-9 tilted-5 wide-gauss-8 low-lamp-7}; do
   file=scenarios/$scen.toml
   usweep() { # name args...
     local name=$1
