@@ -675,11 +675,25 @@ mod tests {
 /// tunnel's polling) overslept by several milliseconds. `ppoll` on the listener's file
 /// descriptor sleeps on a high-resolution timer instead (measured here: 0.2 ms asked, 0.28 ms
 /// slept). No allocation.
+///
+/// It takes what is waiting *before* it blocks, and again after, whether or not anything
+/// came. iceoryx2 0.10's listener keeps a shared "notified" flag that spares a notifier its
+/// datagram while one is pending (iceoryx2-cal, `event::common`). A notification that lands
+/// while `try_wait` is emptying the socket leaves that flag set with the socket empty; every
+/// later notifier then skips its datagram, and a `ppoll` sleeps its whole limit — every time,
+/// until a `try_wait` clears the flag. Before this, a lockstep run of 8 robots now and then
+/// ran at one tick per world wait slice (50 ms) from some tick on: 102 s and 137 s instead of
+/// 1 s (docs/benchmarks.md).
 pub fn wait_for_notification(
     listener: &iceoryx2::port::listener::Listener<Ipc>,
     limit: std::time::Duration,
 ) -> bool {
     use iceoryx2::prelude::FileDescriptorBased;
+    let mut got = false;
+    let _ = listener.try_wait(|_| got = true);
+    if got {
+        return true;
+    }
     // SAFETY: the descriptor belongs to `listener`, which outlives this call; ppoll only reads
     // it and writes `revents`.
     let fd = unsafe { listener.file_descriptor().native_handle() };
@@ -693,11 +707,8 @@ pub fn wait_for_notification(
         tv_nsec: limit.subsec_nanos() as libc::c_long,
     };
     // SAFETY: one valid pollfd, a valid timespec, no signal mask.
-    let ready = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
-    let mut got = false;
-    if ready > 0 {
-        let _ = listener.try_wait(|_| got = true);
-    }
+    let _ = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+    let _ = listener.try_wait(|_| got = true);
     got
 }
 

@@ -36,7 +36,8 @@ use super::esc::phase;
 use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
-    clamp_norm, deadband, Formation, NoiseLevel, QuadFit, DEADBAND_M, MISFIT_RATIO, OWN,
+    clamp_norm, deadband, fit_plane, trim, Formation, NoiseLevel, QuadFit, DEADBAND_M,
+    MISFIT_RATIO, OWN,
 };
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
 use super::wmsr::{innovation, Dedup, SharedEstimate};
@@ -60,6 +61,13 @@ pub const SETTLE_DEAD_M: f64 = 0.03;
 /// far (metres) beyond its slot: otherwise a dither that pushes it out would raise the
 /// gradient it sees and with it the dither.
 pub const UNSETTLE_M: f64 = 0.15;
+
+/// How many standard errors the team's slope must differ from zero to move a settled
+/// estimate.
+pub const SLOPE_Z: f64 = 3.0;
+
+/// How fast, m/s, a settled robot moves its share of the estimate up the team's slope.
+pub const SLOPE_SPEED_M_S: f64 = 0.1;
 
 /// A settled robot whose own model is not yet sure of its peak starts dithering again only
 /// if that peak lies [`UNSETTLE_M`] beyond its slot by this many of its standard deviations.
@@ -98,6 +106,7 @@ pub struct NmSsc {
     headings: Vec<f64>,
     keep: Vec<bool>,
     scratch: Vec<[f64; 2]>,
+    resid: Vec<f64>,
     dedup: Dedup,
 }
 
@@ -137,6 +146,7 @@ impl NmSsc {
             headings: Vec::with_capacity(MAX_ROBOTS + 1),
             keep: Vec::with_capacity(MAX_ROBOTS + 1),
             scratch: Vec::with_capacity(MAX_ROBOTS + 1),
+            resid: vec![0.0; MAX_ROBOTS + 1],
             dedup: Dedup::default(),
         }
     }
@@ -149,6 +159,56 @@ impl NmSsc {
     /// The robot's own running fit of the field.
     pub fn fit(&self) -> &QuadFit {
         &self.fit
+    }
+
+    /// The direction up the field where the team stands, from this tick's readings of the
+    /// robot and its neighbours (`pts`): a least-squares plane through them after the F
+    /// readings that fit the others worst are dropped (the own one never); `None`
+    /// unless there are at least 4 + F readings and the slope differs from zero by
+    /// [`SLOPE_Z`] standard errors.
+    fn team_slope(&mut self) -> Option<[f64; 2]> {
+        let n = self.pts.len();
+        if n < 4 + self.f {
+            return None;
+        }
+        self.keep.iter_mut().for_each(|k| *k = true);
+        // Trim as gradient's fit does (standardised residuals against a quadratic through the
+        // readings); where a formation puts every robot on one ring round the estimate, a
+        // quadratic is undetermined there, and the readings farthest from the plane are
+        // dropped instead, one by one.
+        trim(&self.pts, &mut self.keep, self.f, 0, &mut self.resid);
+        if self.keep.iter().filter(|k| !**k).count() < self.f {
+            self.keep.iter_mut().for_each(|k| *k = true);
+            for _ in 0..self.f {
+                let plane = fit_plane(&self.pts, &self.keep)?;
+                let off = |k: usize| {
+                    let p = self.pts[k];
+                    (p[2] - plane.at([p[0], p[1]])).abs()
+                };
+                let worst = (1..n)
+                    .filter(|&i| self.keep[i])
+                    .max_by(|&i, &j| off(i).total_cmp(&off(j)))?;
+                self.keep[worst] = false;
+            }
+        }
+        let plane = fit_plane(&self.pts, &self.keep)?;
+        let (mut ss, mut rr, mut m) = (0.0, 0.0, 0usize);
+        for (p, _) in self.pts.iter().zip(&self.keep).filter(|(_, k)| **k) {
+            let e = p[2] - plane.at([p[0], p[1]]);
+            ss += e * e;
+            rr += (p[0] - plane.centre[0]).powi(2) + (p[1] - plane.centre[1]).powi(2);
+            m += 1;
+        }
+        if m < 4 {
+            return None;
+        }
+        // The standard error of either component of the slope, for readings spread evenly
+        // round their centre: s / √(Σ|r|²/2).
+        let s = (ss / (m - 3) as f64).sqrt();
+        let se = s / (0.5 * rr).sqrt().max(1e-9);
+        let g = plane.gradient;
+        let norm = g[0].hypot(g[1]);
+        (norm.is_finite() && norm > SLOPE_Z * se).then(|| [g[0] / norm, g[1] / norm])
     }
 }
 
@@ -206,6 +266,22 @@ impl Controller for NmSsc {
             self.f,
             innovation(eta, peak.map_or(1.0, |p| p.std_m)),
         );
+
+        // A robot settled on the team's estimate without a peak of its own takes no readings
+        // that could correct that estimate: if the team's readings round it still slope, the
+        // peak is not where the team is, and the robot moves its share of the estimate up the
+        // slope, at SLOPE_SPEED_M_S, until they no longer do.
+        let shared = if peak.is_none() && self.settled {
+            match self.team_slope() {
+                Some(u) => {
+                    let step = SLOPE_SPEED_M_S * sense.dt_s;
+                    self.shared.shift([u[0] * step, u[1] * step])
+                }
+                None => shared,
+            }
+        } else {
+            shared
+        };
 
         // Where the robot is to settle: its slot of the team's formation round the shared
         // estimate.
@@ -346,6 +422,57 @@ mod tests {
             dead: &[],
             sensed: &[],
         }
+    }
+
+    /// The team's slope: up a plane through six readings round a point, it points up the
+    /// plane; on flat readings it says nothing; and one reading that lies (far too bright)
+    /// is trimmed away with F = 1 but turns the slope with F = 0.
+    #[test]
+    fn the_team_slope_points_up_the_readings_trims_a_liar_and_ignores_a_flat_field() {
+        let ring: Vec<[f64; 2]> = (0..6)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::PI / 3.0;
+                [0.2 * a.cos(), 0.2 * a.sin()]
+            })
+            .collect();
+        let noise = [0.004, -0.003, 0.002, -0.004, 0.003, -0.002];
+        let with = |c: &mut NmSsc, z: &dyn Fn([f64; 2]) -> f64, liar: Option<f64>| {
+            c.pts.clear();
+            c.keep.clear();
+            for (k, p) in ring.iter().enumerate() {
+                let v = if k == 3 { liar.unwrap_or(z(*p)) } else { z(*p) };
+                c.pts.push([p[0], p[1], v + noise[k]]);
+                c.keep.push(true);
+            }
+        };
+        let slope = |p: [f64; 2]| 5.0 + 1.0 * p[0] + 0.5 * p[1];
+        let mut c = NmSsc::new(&params(true));
+        assert_eq!(c.f, 1, "paper defaults: F = 1");
+        with(&mut c, &slope, None);
+        let u = c.team_slope().expect("a clear slope");
+        let want = [1.0 / 1.25f64.sqrt(), 0.5 / 1.25f64.sqrt()];
+        assert!(
+            (u[0] - want[0]).abs() < 0.02 && (u[1] - want[1]).abs() < 0.02,
+            "{u:?}"
+        );
+        with(&mut c, &|_| 5.0, None);
+        assert_eq!(c.team_slope(), None, "flat readings");
+        // Reading 3 sits at (−0.2, 0) and claims 10: trimmed, the slope is the plane's.
+        with(&mut c, &slope, Some(10.0));
+        let u = c.team_slope().expect("a clear slope without the liar");
+        assert!(u[0] > 0.8, "{u:?}");
+        c.f = 0;
+        with(&mut c, &slope, Some(10.0));
+        assert!(
+            c.team_slope().is_none_or(|u| u[0] < 0.0),
+            "the lie turns it"
+        );
+        // Too few readings for F = 1 to trim anything: no slope at all.
+        c.f = 1;
+        with(&mut c, &slope, None);
+        c.pts.truncate(4);
+        c.keep.truncate(4);
+        assert_eq!(c.team_slope(), None);
     }
 
     #[test]

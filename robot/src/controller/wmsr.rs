@@ -120,6 +120,15 @@ impl SharedEstimate {
         self.x
     }
 
+    /// Moves the own share by `d` (nothing before it has a value); returns the new state.
+    pub fn shift(&mut self, d: [f64; 2]) -> Option<[f64; 2]> {
+        if let Some(x) = &mut self.x {
+            x[0] += d[0];
+            x[1] += d[1];
+        }
+        self.x
+    }
+
     /// One consensus step with the robot's own estimate `own`, the `neighbours`' reported
     /// estimates, `f` values dropped on either side, and innovation weight `eta` ∈ [0, 1].
     pub fn update(
