@@ -639,6 +639,55 @@ pub const BACKPRESSURE: BackpressureStrategy = BackpressureStrategy::DiscardData
 mod tests {
     use super::*;
 
+    /// iceoryx2's listener can be left with its "notified" flag set and its socket empty (a
+    /// notification landing while `try_wait` empties the socket); every later notifier then
+    /// sends no datagram. Here that state is made by hand — one notification, its datagram
+    /// read off the socket behind iceoryx2's back — and a second notification must still be
+    /// seen: `wait_for_notification` reports it, where a wait that only looks after a `ppoll`
+    /// saw a datagram slept its limit and reported nothing.
+    #[test]
+    fn a_notification_behind_a_stale_notified_flag_is_not_lost() {
+        use iceoryx2::prelude::FileDescriptorBased;
+        let run = RunId::new(&format!("wake-test-{}", std::process::id())).unwrap();
+        {
+            let node = NodeBuilder::new()
+                .config(&config(&run, None, 1))
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<Ipc>()
+                .unwrap();
+            let event = open_world_wake(&node, &run, 1).unwrap();
+            let listener = event.listener_builder().create().unwrap();
+            let notifier = event.notifier_builder().create().unwrap();
+            notifier.notify().unwrap();
+            // SAFETY: the descriptor is the listener's, alive for the call; a non-blocking read
+            // of one datagram into a local buffer.
+            let fd = unsafe { listener.file_descriptor().native_handle() };
+            let mut buf = [0u8; 64];
+            let n =
+                unsafe { libc::recv(fd, buf.as_mut_ptr().cast(), buf.len(), libc::MSG_DONTWAIT) };
+            assert!(n >= 0, "the first notification's datagram was there");
+            notifier.notify().unwrap();
+            assert!(
+                wait_for_notification(&listener, std::time::Duration::from_millis(200)),
+                "the second notification was lost"
+            );
+            // Taken: nothing more is waiting.
+            assert!(!wait_for_notification(
+                &listener,
+                std::time::Duration::from_millis(1)
+            ));
+        }
+        for entry in std::fs::read_dir("/dev/shm").unwrap().flatten() {
+            if entry
+                .file_name()
+                .to_string_lossy()
+                .starts_with(&prefix(&run, None))
+            {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+    }
+
     #[test]
     fn prefixes_round_trip_through_file_names() {
         let run = RunId::new("abc-1").unwrap();
