@@ -267,7 +267,15 @@ fn topology_run(scenario: &Scenario, dir: &Path) -> Result<PathBuf> {
     };
     let end = run::run(&s, &opts).context("the topology run")?;
     if end.code != 0 {
-        return Err(anyhow!("the topology run failed (exit {})", end.code));
+        let failure = std::fs::read_to_string(out.join("summary.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+            .and_then(|v| v["failure"].as_str().map(str::to_owned))
+            .unwrap_or_else(|| "no summary".into());
+        return Err(anyhow!(
+            "the topology run failed (exit {}): {failure}",
+            end.code
+        ));
     }
     Ok(out.join("trajectory.csv"))
 }
