@@ -20,7 +20,6 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context, Result};
-use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -188,10 +187,11 @@ pub fn world(a: &WorldArgs) -> Result<()> {
         }
     }
     let connected_ms = started.elapsed().as_secs_f64() * 1e3;
-    let links: u32 = near_table(&a.scenario)?.iter().map(bits::count).sum();
+    let tick0 = near_table(&a.scenario)?;
+    let links: u32 = tick0.iter().map(bits::count).sum();
     let replay = match &a.replay {
         Some(p) => replayed_near(&a.scenario, p)?,
-        None => vec![near_table(&a.scenario)?],
+        None => vec![tick0],
     };
     let distinct: usize = {
         let mut seen = vec![bits::EMPTY; n];
@@ -232,12 +232,18 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             if left == 0 {
                 break;
             }
-            wait(&wake, spin, || {
-                ports
-                    .iter()
-                    .zip(&pending)
-                    .any(|(p, &w)| w && p.cmd.has_samples().unwrap_or(false))
-            });
+            // The fleet's own wait, so that the raw loop has the fleet's wake-up strategy.
+            services::spin_then_wait(
+                &wake,
+                spin,
+                || {
+                    ports
+                        .iter()
+                        .zip(&pending)
+                        .any(|(p, &w)| w && p.cmd.has_samples().unwrap_or(false))
+                },
+                WORLD_WAIT,
+            );
             if ipc_types::lifecycle::termination_requested() {
                 return Err(anyhow!("terminated"));
             }
@@ -266,12 +272,17 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     Ok(())
 }
 
-/// The world's near table at tick 0: row i holds the robots i subscribes to.
-fn near_table(scenario: &Path) -> Result<Vec<RobotBits>> {
+/// The resolved scenario the supervisor wrote for the raw loop.
+fn read_scenario(scenario: &Path) -> Result<Scenario> {
     let text = std::fs::read_to_string(scenario)
         .with_context(|| format!("cannot read {}", scenario.display()))?;
-    let s: Scenario = toml::from_str(&text)
-        .with_context(|| format!("{} is not a resolved scenario", scenario.display()))?;
+    toml::from_str(&text)
+        .with_context(|| format!("{} is not a resolved scenario", scenario.display()))
+}
+
+/// The world's near table at tick 0: row i holds the robots i subscribes to.
+fn near_table(scenario: &Path) -> Result<Vec<RobotBits>> {
+    let s = read_scenario(scenario)?;
     let starts = s
         .start_states()
         .map_err(|p| anyhow!("no valid starts: {}", p.message))?;
@@ -281,10 +292,7 @@ fn near_table(scenario: &Path) -> Result<Vec<RobotBits>> {
 /// The near table of every tick of a recorded run (`trajectory.csv`, one row per robot and
 /// tick, ticks in order) of `scenario`, computed as the fleet's world computes it.
 fn replayed_near(scenario: &Path, trajectory: &Path) -> Result<Vec<Vec<RobotBits>>> {
-    let text = std::fs::read_to_string(scenario)
-        .with_context(|| format!("cannot read {}", scenario.display()))?;
-    let s: Scenario = toml::from_str(&text)
-        .with_context(|| format!("{} is not a resolved scenario", scenario.display()))?;
+    let s = read_scenario(scenario)?;
     let n = s.robots.count as usize;
     let csv = std::fs::read_to_string(trajectory)
         .with_context(|| format!("cannot read {}", trajectory.display()))?;
@@ -342,23 +350,6 @@ fn send_frame(p: &Port, i: usize, k: u64, flags: u32, near: &RobotBits) {
     let _ = p.wake.notify();
 }
 
-/// Spin-then-block: polls `ready` for up to `spin`, then waits on `listener`.
-#[inline]
-fn wait(listener: &Listener<Ipc>, spin: Duration, ready: impl Fn() -> bool) {
-    if !spin.is_zero() {
-        let until = Instant::now() + spin;
-        while Instant::now() < until {
-            if ready() {
-                return;
-            }
-            core::hint::spin_loop();
-        }
-    }
-    // The fleet's own wait (`ipc_types::services::wait_for_notification`), so that the raw
-    // loop has the fleet's wake-up strategy.
-    services::wait_for_notification(listener, WORLD_WAIT.min(ROBOT_WAIT));
-}
-
 /// Runs one raw robot until the world says stop.
 pub fn robot(a: &RobotArgs) -> Result<()> {
     let n = a.robots;
@@ -414,13 +405,12 @@ pub fn robot(a: &RobotArgs) -> Result<()> {
     send_cmd(0, CMD_HELLO);
     let mut heard: Vec<Beacon> = Vec::with_capacity(hears.len() * 4);
     loop {
-        if !spin.is_zero() {
-            let until = Instant::now() + spin;
-            while Instant::now() < until && !sense.has_samples().unwrap_or(false) {
-                core::hint::spin_loop();
-            }
-        }
-        services::wait_for_notification(&sense_wake, ROBOT_WAIT);
+        services::spin_then_wait(
+            &sense_wake,
+            spin,
+            || sense.has_samples().unwrap_or(false),
+            ROBOT_WAIT,
+        );
         let mut got = false;
         while let Ok(Some(s)) = sense.receive() {
             let f = *s.payload();

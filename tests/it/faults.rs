@@ -8,19 +8,7 @@ use crate::support::*;
 
 /// Runs `fleet run` with `args` into a fresh folder; returns (exit code, folder, summary).
 fn run(args: &[&str]) -> (i32, std::path::PathBuf, Value) {
-    let id = run_id();
-    let out = out_dir(&id);
-    let mut all = vec!["run"];
-    all.extend_from_slice(args);
-    all.extend_from_slice(&[
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "-q",
-        "--no-plots",
-    ]);
-    let r = run_fleet(&all);
+    let (r, id, out) = run_fresh(args);
     assert!(processes_of_run(&id).is_empty(), "{id} left processes");
     assert!(shm_files(&id).is_empty(), "{id} left {:?}", shm_files(&id));
     let code = r.status.code().unwrap_or(-1);

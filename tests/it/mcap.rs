@@ -109,10 +109,7 @@ fn sorted(mut v: Vec<Value>) -> Vec<String> {
 
 #[test]
 fn run_mcap_holds_a_scene_per_tick_the_csv_row_for_row_and_every_fault_as_an_event() {
-    let id = run_id();
-    let out = out_dir(&id);
-    let r = run_fleet(&[
-        "run",
+    let (r, _, out) = run_fresh(&[
         "paper-3",
         "--duration",
         "3",
@@ -120,12 +117,6 @@ fn run_mcap_holds_a_scene_per_tick_the_csv_row_for_row_and_every_fault_as_an_eve
         "1@1.0",
         "--pause",
         "2@1.5:0.5",
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "-q",
-        "--no-plots",
     ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let msgs = messages(&out.join("run.mcap"));

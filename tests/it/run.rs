@@ -233,20 +233,10 @@ fn two_fleets_at_once_both_complete_and_never_see_each_other() {
 
 /// `fleet run scenarios/ring-9.toml` with `args` and no plots; its summary.
 fn run_ring_9(args: &[&str]) -> serde_json::Value {
-    let id = run_id();
-    let out = out_dir(&id);
     let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/ring-9.toml");
-    let mut all = vec!["run", scenario];
+    let mut all = vec![scenario];
     all.extend_from_slice(args);
-    all.extend_from_slice(&[
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "--no-plots",
-        "--quiet",
-    ]);
-    let r = run_fleet(&all);
+    let (r, _, out) = run_fresh(&all);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     summary(&out)
 }

@@ -286,15 +286,17 @@ impl Shell {
             },
             limit.min(WAIT_SLICE),
         );
-        if lifecycle::termination_requested() || lifecycle::parent_pid() != self.parent {
-            return Err(Abort::Terminated);
-        }
-        Ok(())
+        self.still_wanted()
     }
 
     /// Waits for the next wake-up (a command, a control message) or `limit`.
     fn wait(&self, limit: Duration) -> Result<(), Abort> {
         services::wait_for_notification(&self.wake, limit.min(WAIT_SLICE));
+        self.still_wanted()
+    }
+
+    /// After a wait: a SIGTERM/SIGINT or a parent gone ends the loop.
+    fn still_wanted(&self) -> Result<(), Abort> {
         if lifecycle::termination_requested() || lifecycle::parent_pid() != self.parent {
             return Err(Abort::Terminated);
         }

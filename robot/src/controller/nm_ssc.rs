@@ -192,16 +192,15 @@ impl NmSsc {
             }
         }
         let plane = fit_plane(&self.pts, &self.keep)?;
-        let (mut ss, mut rr, mut m) = (0.0, 0.0, 0usize);
+        let (mut ss, mut rr) = (0.0, 0.0);
         for (p, _) in self.pts.iter().zip(&self.keep).filter(|(_, k)| **k) {
             let e = p[2] - plane.at([p[0], p[1]]);
             ss += e * e;
             rr += (p[0] - plane.centre[0]).powi(2) + (p[1] - plane.centre[1]).powi(2);
-            m += 1;
         }
-        if m < 4 {
-            return None;
-        }
+        // Exactly F were dropped, so m = n − F ≥ 4 readings remain: at least one degree of
+        // freedom beyond the plane's three.
+        let m = n - self.f;
         // The standard error of either component of the slope, for readings spread evenly
         // round their centre: s / √(Σ|r|²/2).
         let s = (ss / (m - 3) as f64).sqrt();
