@@ -12,6 +12,8 @@
 #
 # The sweeps land in $OUT (default runs/results); docs/results.md is rewritten between its
 # "results:begin" and "results:end" markers, the discussion around them is left alone.
+# Each run keeps summary.json and trajectory.csv (for diagnosis), not run.mcap: a full
+# generation's MCAP files came to 28 GB.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SEEDS=${SEEDS:-1..100}
@@ -26,7 +28,7 @@ sweep() { # name scenario args...
   local name=$1 scen=$2
   shift 2
   echo "sweep $scen $name" >&2
-  "$F" sweep "$scen" --seeds "$SEEDS" --out "$OUT/$scen/$name" --quiet "$@"
+  "$F" sweep "$scen" --seeds "$SEEDS" --out "$OUT/$scen/$name" --quiet --no-mcap "$@"
 }
 
 PAPER="paper-3 paper-7"
@@ -52,7 +54,7 @@ for scen in ${UNTUNED:-cluttered-4 lamp-12 offset-gaussian-5 far-lamp-6 ring-9 t
     local name=$1
     shift
     echo "sweep $scen $name" >&2
-    "$F" sweep "$file" --seeds "$UNTUNED_SEEDS" --out "$OUT/$scen/$name" --quiet "$@"
+    "$F" sweep "$file" --seeds "$UNTUNED_SEEDS" --out "$OUT/$scen/$name" --quiet --no-mcap "$@"
   }
   usweep nm-ssc --controller nm-ssc
   usweep nm-ssc-no-nc --controller nm-ssc --set controller.noise_cancellation=false

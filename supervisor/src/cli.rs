@@ -191,6 +191,12 @@ pub struct SweepArgs {
     /// Runs at once (default: the number of CPUs).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// No run.mcap in any run (trajectory.csv is still written); one is ~10 MB for paper-7.
+    #[arg(long)]
+    pub no_mcap: bool,
+    /// Neither trajectory.csv nor run.mcap in any run; each run's summary.json is still written.
+    #[arg(long)]
+    pub no_record: bool,
     /// No progress line.
     #[arg(long, short)]
     pub quiet: bool,

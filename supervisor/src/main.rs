@@ -204,6 +204,11 @@ fn cmd_sweep(a: SweepArgs) -> ExitCode {
         run_args.push("--set".to_owned());
         run_args.push(s.clone());
     }
+    if a.no_record {
+        run_args.push("--no-record".to_owned());
+    } else if a.no_mcap {
+        run_args.push("--no-mcap".to_owned());
+    }
     let jobs = a
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));

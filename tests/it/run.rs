@@ -274,3 +274,46 @@ fn a_robot_turning_back_and_forth_does_not_creep_into_a_robot_it_only_senses() {
     let closest = s["min_pair_distance_m"].as_f64().unwrap();
     assert!(closest > 0.14, "closest pair {closest} m");
 }
+
+#[test]
+fn a_sweep_runs_every_seed_and_leaves_out_what_it_is_told_to() {
+    let base = out_dir(&run_id());
+    let sweep = |name: &str, seeds: &str, flag: &str| {
+        let out = base.join(name);
+        let r = run_fleet(&[
+            "sweep",
+            "paper-3",
+            "--seeds",
+            seeds,
+            "--duration",
+            "2",
+            "--jobs",
+            "2",
+            "--quiet",
+            flag,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        out
+    };
+    let csv_only = sweep("no-mcap", "1..2", "--no-mcap");
+    let table = std::fs::read_to_string(csv_only.join("sweep.csv")).unwrap();
+    let seeds: Vec<&str> = table
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    assert_eq!(seeds, ["1", "2"], "{table}");
+    for seed in ["seed-1", "seed-2"] {
+        let run = csv_only.join("runs").join(seed);
+        assert!(run.join("summary.json").exists(), "{seed}");
+        assert!(run.join("trajectory.csv").exists(), "{seed}");
+        assert!(!run.join("run.mcap").exists(), "{seed}: --no-mcap");
+    }
+    let bare = sweep("no-record", "3..3", "--no-record");
+    let run = bare.join("runs").join("seed-3");
+    assert_eq!(summary(&run)["seed"], 3);
+    assert!(!run.join("trajectory.csv").exists());
+    assert!(!run.join("run.mcap").exists());
+}
