@@ -73,6 +73,9 @@ def main():
         ("tilted-5", "held out, second set"),
         ("wide-gauss-8", "held out, second set"),
         ("low-lamp-7", "held out, second set"),
+        ("narrow-gauss-6", "held out, third set"),
+        ("long-quad-10", "held out, third set"),
+        ("corner-lamp-4", "held out, third set"),
     ]
     if untuned_seeds and any((base / u).exists() for u, _ in untuned):
         body += [
