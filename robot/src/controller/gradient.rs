@@ -741,15 +741,26 @@ impl QuadFit {
                 dof,
                 full: true,
                 lu: Elim::Full(lu8?),
+                alt: None,
             })
         } else {
             let (rss, dof) = iso?;
+            let alt = match (t8, full, lu8) {
+                (Some(theta), Some((rss, dof)), Some(lu)) => Some(Alternative {
+                    theta,
+                    rss,
+                    dof,
+                    lu,
+                }),
+                _ => None,
+            };
             Some(Fitted {
                 theta: expand(&t6?),
                 rss,
                 dof,
                 full: false,
                 lu: Elim::Isotropic(lu6?),
+                alt,
             })
         }
     }
@@ -857,68 +868,100 @@ impl QuadFit {
         (p.std_m <= PEAK_STD_MAX_M && !far).then_some(p)
     }
 
+    /// [`peak`](Self::peak), but where the readings kept the isotropic model, only if the
+    /// full quadratic through the same readings places a peak too, and with the larger of the
+    /// two standard deviations and of the distance between the two peaks as its doubt. The
+    /// F test keeps the isotropic model where the readings cannot reject it, not where the
+    /// field is isotropic: readings along one robot's path, mostly along one axis, fit an
+    /// isotropic model whose curvature is that axis's, and an elongated peak (curvature 3:1)
+    /// then lands most of the way back towards the robot along the other axis, with a
+    /// standard deviation that knows nothing of it (nm-ssc's own estimate, docs/controllers.md).
+    pub fn peak_of_any_shape(&self) -> Option<Peak> {
+        let p = self.peak()?;
+        let fit = self.fitted()?;
+        let Some(alt) = &fit.alt else {
+            return fit.full.then_some(p);
+        };
+        let q = candidate_of(
+            self.origin?,
+            &alt.theta,
+            alt.rss,
+            alt.dof,
+            &Elim::Full(alt.lu),
+        )?;
+        let apart = (p.at[0] - q.at[0]).hypot(p.at[1] - q.at[1]);
+        let std_m = p.std_m.max(q.std_m).max(apart);
+        (std_m <= PEAK_STD_MAX_M).then_some(Peak { std_m, ..p })
+    }
+
     /// The model's peak however uncertain its place: a negative definite Hessian whose
     /// largest curvature is negative beyond doubt, from enough readings.
     pub fn candidate(&self) -> Option<Peak> {
-        let o = self.origin?;
         let fit = self.fitted()?;
-        if fit.dof < MIN_FIT_DOF {
-            return None;
-        }
-        let q = quad(o, &fit.theta);
-        if !q.has_peak() {
-            return None;
-        }
-        let at = q.stationary()?;
-        // A floor on the noise keeps an exact fit honest about its rounding.
-        let sigma2 = (fit.rss / fit.dof).max(1e-8);
-        // The peak p solves H (p − o) = −b; its derivatives with respect to the parameters
-        // (delta method): ∂p/∂b = −H⁻¹, ∂p/∂h_k = −H⁻¹ (∂H/∂h_k) (p − o).
-        let [xx, xy, yy] = q.hessian();
-        let det = xx * yy - xy * xy;
-        let inv = [[yy / det, -xy / det], [-xy / det, xx / det]];
-        let d = [at[0] - o[0], at[1] - o[1]];
-        // Columns ∂H/∂h_k · d for h_xx, h_xy, h_yy.
-        let dh = [[2.0 * d[0], 0.0], [d[1], d[0]], [0.0, 2.0 * d[1]]];
-        let mut var = 0.0;
-        for row in inv {
-            let mut j = [0.0; NF];
-            j[1] = -row[0];
-            j[2] = -row[1];
-            for (k, col) in dh.iter().enumerate() {
-                j[3 + k] = -(row[0] * col[0] + row[1] * col[1]);
-            }
-            var += fit.lu.quadratic_form(j)?;
-        }
-        let std_m = (sigma2 * var).max(0.0).sqrt();
-        // The largest curvature, λ = uᵀ H u with u its unit eigenvector (∂λ/∂h = uᵀ ∂H u),
-        // must be negative beyond doubt: readings along a path that circles a point fit a
-        // "peak" at its centre whatever the curvature, and a flat field then shows one.
-        let half = 0.5 * (xx - yy);
-        let lambda = 0.5 * (xx + yy) + half.hypot(xy);
-        let u = if xy.abs() > 1e-12 * (xx.abs() + yy.abs()) {
-            let v = [xy, lambda - xx];
-            let n = v[0].hypot(v[1]);
-            [v[0] / n, v[1] / n]
-        } else if xx >= yy {
-            [1.0, 0.0]
-        } else {
-            [0.0, 1.0]
-        };
-        let mut jl = [0.0; NF];
-        jl[3] = 2.0 * u[0] * u[0];
-        jl[4] = 2.0 * u[0] * u[1];
-        jl[5] = 2.0 * u[1] * u[1];
-        let var_l = fit.lu.quadratic_form(jl)?;
-        if lambda + PEAK_CURVATURE_Z * (sigma2 * var_l).max(0.0).sqrt() >= 0.0 {
-            return None;
-        }
-        (std_m.is_finite() && at.iter().all(|v| v.is_finite())).then_some(Peak {
-            at,
-            std_m,
-            model: q,
-        })
+        candidate_of(self.origin?, &fit.theta, fit.rss, fit.dof, &fit.lu)
     }
+}
+
+/// The peak of the model `theta` about `o` (residual sum `rss` over `dof` degrees of freedom,
+/// normal matrix eliminated in `lu`) however uncertain its place: a negative definite Hessian
+/// whose largest curvature is negative beyond doubt, from enough readings.
+fn candidate_of(o: [f64; 2], theta: &[f64; NF], rss: f64, dof: f64, lu: &Elim) -> Option<Peak> {
+    if dof < MIN_FIT_DOF {
+        return None;
+    }
+    let q = quad(o, theta);
+    if !q.has_peak() {
+        return None;
+    }
+    let at = q.stationary()?;
+    // A floor on the noise keeps an exact fit honest about its rounding.
+    let sigma2 = (rss / dof).max(1e-8);
+    // The peak p solves H (p − o) = −b; its derivatives with respect to the parameters
+    // (delta method): ∂p/∂b = −H⁻¹, ∂p/∂h_k = −H⁻¹ (∂H/∂h_k) (p − o).
+    let [xx, xy, yy] = q.hessian();
+    let det = xx * yy - xy * xy;
+    let inv = [[yy / det, -xy / det], [-xy / det, xx / det]];
+    let d = [at[0] - o[0], at[1] - o[1]];
+    // Columns ∂H/∂h_k · d for h_xx, h_xy, h_yy.
+    let dh = [[2.0 * d[0], 0.0], [d[1], d[0]], [0.0, 2.0 * d[1]]];
+    let mut var = 0.0;
+    for row in inv {
+        let mut j = [0.0; NF];
+        j[1] = -row[0];
+        j[2] = -row[1];
+        for (k, col) in dh.iter().enumerate() {
+            j[3 + k] = -(row[0] * col[0] + row[1] * col[1]);
+        }
+        var += lu.quadratic_form(j)?;
+    }
+    let std_m = (sigma2 * var).max(0.0).sqrt();
+    // The largest curvature, λ = uᵀ H u with u its unit eigenvector (∂λ/∂h = uᵀ ∂H u),
+    // must be negative beyond doubt: readings along a path that circles a point fit a
+    // "peak" at its centre whatever the curvature, and a flat field then shows one.
+    let half = 0.5 * (xx - yy);
+    let lambda = 0.5 * (xx + yy) + half.hypot(xy);
+    let u = if xy.abs() > 1e-12 * (xx.abs() + yy.abs()) {
+        let v = [xy, lambda - xx];
+        let n = v[0].hypot(v[1]);
+        [v[0] / n, v[1] / n]
+    } else if xx >= yy {
+        [1.0, 0.0]
+    } else {
+        [0.0, 1.0]
+    };
+    let mut jl = [0.0; NF];
+    jl[3] = 2.0 * u[0] * u[0];
+    jl[4] = 2.0 * u[0] * u[1];
+    jl[5] = 2.0 * u[1] * u[1];
+    let var_l = lu.quadratic_form(jl)?;
+    if lambda + PEAK_CURVATURE_Z * (sigma2 * var_l).max(0.0).sqrt() >= 0.0 {
+        return None;
+    }
+    (std_m.is_finite() && at.iter().all(|v| v.is_finite())).then_some(Peak {
+        at,
+        std_m,
+        model: q,
+    })
 }
 
 /// A fitted peak counts only if its largest curvature is negative by this many standard
@@ -946,6 +989,18 @@ struct Fitted {
     full: bool,
     /// The elimination of the normal matrix of the model fitted.
     lu: Elim,
+    /// Where the isotropic model was kept: the full quadratic through the same readings, if
+    /// they determine it.
+    alt: Option<Alternative>,
+}
+
+/// The full quadratic fitted beside a kept isotropic one ([`QuadFit::peak_of_any_shape`]).
+#[derive(Debug, Clone)]
+struct Alternative {
+    theta: [f64; NF],
+    rss: f64,
+    dof: f64,
+    lu: Lu<NF>,
 }
 
 /// The eliminated normal matrix M of a [`Fitted`] model.
@@ -1677,6 +1732,48 @@ mod tests {
             "{peak:?}"
         );
         assert!(peak.std_m < 1e-3);
+    }
+
+    #[test]
+    fn an_elongated_peak_seen_along_one_axis_is_no_peak_of_any_shape() {
+        // tilted-5's field (curvature 3:1), read along a path that swings mostly in y, 1.6 m
+        // east of the peak at (−1, 1.1), with a little noise.
+        let f = |x: f64, y: f64| 10.0 - 0.5 * (x + 1.0).powi(2) - 1.5 * (y - 1.1).powi(2);
+        let mut fit = QuadFit::default();
+        for k in 0..300 {
+            let t = k as f64 * 0.05;
+            let p = [0.6 + 0.08 * (2.3 * t).sin(), 1.1 + 0.5 * t.sin()];
+            let noise = 0.02 * (k as f64 * 12.9898).sin();
+            fit.add(0, p, 0.0, f(p[0], p[1]) + noise, 1.0);
+        }
+        // The F test keeps the isotropic model, whose peak is sure of itself and 1 m off in x.
+        assert!(!fit.anisotropic());
+        let iso = fit.peak().expect("the isotropic model has a peak");
+        assert!(iso.std_m < 0.01 && iso.at[0] > -0.2, "{iso:?}");
+        assert!(fit.peak_of_any_shape().is_none());
+        // Nor can this path tell an isotropic field from an elongated one, so there too it
+        // gives no peak of any shape; a path that swings in both axes gives one, on either.
+        let swing = |k: usize, wide: f64| {
+            let t = k as f64 * 0.05;
+            [0.6 + wide * (2.3 * t).sin(), 1.1 + 0.5 * t.sin()]
+        };
+        for (q_x, wide, peak) in [(1.5, 0.08, false), (1.5, 0.5, true), (0.5, 0.5, true)] {
+            let g = |x: f64, y: f64| 10.0 - q_x * (x + 1.0).powi(2) - 1.5 * (y - 1.1).powi(2);
+            let mut fit = QuadFit::default();
+            for k in 0..300 {
+                let p = swing(k, wide);
+                let noise = 0.02 * (k as f64 * 12.9898).sin();
+                fit.add(0, p, 0.0, g(p[0], p[1]) + noise, 1.0);
+            }
+            let found = fit.peak_of_any_shape();
+            assert_eq!(found.is_some(), peak, "q_x {q_x}, swing {wide}: {found:?}");
+            if let Some(p) = found {
+                assert!(
+                    (p.at[0] + 1.0).hypot(p.at[1] - 1.1) < 0.05,
+                    "q_x {q_x}, swing {wide}: {p:?}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -257,7 +257,9 @@ impl Controller for NmSsc {
             };
         self.fit.fade((-moved / self.fit_memory_m.max(1e-6)).exp());
         self.fit.add(OWN, pos, sense.pose[2], j, 1.0);
-        let peak = self.fit.peak();
+        // One robot's path seldom rejects an isotropic model even where the peak is elongated:
+        // its own estimate needs the full quadratic to place the peak there too.
+        let peak = self.fit.peak_of_any_shape();
         let eta = sense.dt_s / self.estimate_tau_s.max(sense.dt_s);
         let shared = self.shared.update(
             peak.map(|p| p.at),
