@@ -85,8 +85,10 @@ def main():
             f"Seeds {untuned_seeds} of each scenario file in `scenarios/` (lockstep, release "
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
-            "written and frozen before any controller ran on them (the first set before the "
-            "previous revision's runs, the second before this revision's).",
+            "written and frozen before any controller ran on them (the first set two revisions "
+            "ago, the second before the previous revision's runs, the third before this "
+            "revision's). This revision's nm-ssc change came from diagnosing a failure of "
+            "tilted-5, so of the held-out sets only the third is still clean for nm-ssc.",
         ]
         for u, role in untuned:
             if (base / u).exists():

@@ -869,9 +869,9 @@ impl QuadFit {
     }
 
     /// [`peak`](Self::peak), but where the readings kept the isotropic model, only if the
-    /// full quadratic through the same readings places a peak too, and with the larger of the
-    /// two standard deviations and of the distance between the two peaks as its doubt. The
-    /// F test keeps the isotropic model where the readings cannot reject it, not where the
+    /// full quadratic through the same readings places a peak too, within [`PEAK_STD_MAX_M`]
+    /// of its place and itself determined to that; the doubt is then the larger of the
+    /// isotropic standard deviation and the distance between the two peaks. The F test keeps the isotropic model where the readings cannot reject it, not where the
     /// field is isotropic: readings along one robot's path, mostly along one axis, fit an
     /// isotropic model whose curvature is that axis's, and an elongated peak (curvature 3:1)
     /// then lands most of the way back towards the robot along the other axis, with a
@@ -890,8 +890,8 @@ impl QuadFit {
             &Elim::Full(alt.lu),
         )?;
         let apart = (p.at[0] - q.at[0]).hypot(p.at[1] - q.at[1]);
-        let std_m = p.std_m.max(q.std_m).max(apart);
-        (std_m <= PEAK_STD_MAX_M).then_some(Peak { std_m, ..p })
+        let std_m = p.std_m.max(apart);
+        (q.std_m <= PEAK_STD_MAX_M && std_m <= PEAK_STD_MAX_M).then_some(Peak { std_m, ..p })
     }
 
     /// The model's peak however uncertain its place: a negative definite Hessian whose
