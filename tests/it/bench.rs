@@ -104,7 +104,7 @@ fn bench_latency_prints_the_four_paths_quantiles() {
 }
 
 #[test]
-fn bench_scale_prints_a_row_per_size_with_recording_when_asked() {
+fn bench_scale_prints_a_row_per_size_with_recording_and_the_controller_asked_for() {
     let keep = out_dir(&run_id());
     let doc = bench_json(&[
         "bench",
@@ -118,6 +118,8 @@ fn bench_scale_prints_a_row_per_size_with_recording_when_asked() {
         "--rounds",
         "1",
         "--record",
+        "--controller",
+        "gradient",
         "--json",
         "--keep",
         keep.to_str().unwrap(),
@@ -159,6 +161,9 @@ fn bench_scale_prints_a_row_per_size_with_recording_when_asked() {
         let run = keep.join(format!("range-{n}")).join("run");
         assert!(run.join("trajectory.csv").exists(), "{}", run.display());
         assert!(run.join("run.mcap").exists(), "{}", run.display());
+        // The real run had the controller asked for.
+        assert_eq!(row["controller"], "gradient", "{row}");
+        assert_eq!(summary(&run)["controller"], "gradient");
     }
 }
 

@@ -20,7 +20,7 @@ mod step;
 
 use anyhow::{anyhow, Result};
 use clap::Subcommand;
-use ipc_types::scenario::{Scenario, Topology};
+use ipc_types::scenario::{ControllerKind, Scenario, Topology};
 
 /// The benchmarks.
 #[derive(Debug, Subcommand)]
@@ -78,6 +78,10 @@ pub enum BenchCmd {
         /// and the processes of the raw loop poll this many microseconds before they block.
         #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(..=i64::from(ipc_types::scenario::MAX_SPIN_US)))]
         spin_us: u32,
+        /// The real runs' controller: esc, nm-ssc (paper-3's, the default) or gradient. The
+        /// raw loop runs none, so this shows what the controller's step costs a tick.
+        #[arg(long, default_value = "nm-ssc", value_parser = parse_controller)]
+        controller: ControllerKind,
     },
     /// The pure hot path: ns per robot of a controller step and of a world step.
     Step {
@@ -109,6 +113,15 @@ pub enum BenchCmd {
         #[arg(long)]
         run_id: Option<String>,
     },
+}
+
+fn parse_controller(s: &str) -> Result<ControllerKind, String> {
+    match s {
+        "esc" => Ok(ControllerKind::Esc),
+        "nm-ssc" => Ok(ControllerKind::NmSsc),
+        "gradient" => Ok(ControllerKind::Gradient),
+        _ => Err(format!("{s:?}: the controller is esc, nm-ssc or gradient")),
+    }
 }
 
 fn parse_topology(s: &str) -> Result<Topology, String> {
@@ -184,10 +197,12 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             rounds,
             split,
             spin_us,
+            controller,
         } => {
             let spec = scale::ScaleSpec {
                 split,
                 spin_us,
+                controller,
                 robots,
                 topology,
                 record,

@@ -21,7 +21,7 @@ use std::time::Duration;
 
 use anyhow::{anyhow, Context, Result};
 use ipc_types::ids::RunId;
-use ipc_types::scenario::{Scenario, Topology};
+use ipc_types::scenario::{ControllerKind, Scenario, Topology};
 use ipc_types::services;
 use serde_json::{json, Value};
 
@@ -56,6 +56,8 @@ pub struct ScaleSpec {
     pub split: bool,
     /// Spin-then-block, microseconds (0: block at once), in the real runs and the raw loop.
     pub spin_us: u32,
+    /// The real runs' controller.
+    pub controller: ControllerKind,
 }
 
 /// Runs every size and returns one JSON object per size.
@@ -204,6 +206,7 @@ pub fn median(v: &[f64]) -> Option<f64> {
 fn one_size(spec: &ScaleSpec, n: u32, base: &Path) -> Result<Value> {
     let mut scenario = super::paper3_like(n, spec.topology, spec.duration_s)?;
     scenario.supervisor.spin_us = spec.spin_us;
+    scenario.controller.kind = spec.controller;
     let ticks = scenario.ticks();
     let dir = base.join(format!("{}-{n}", super::topology_name(spec.topology)));
     std::fs::create_dir_all(&dir)?;
@@ -318,6 +321,7 @@ fn row(
         "raw_ticks_per_s": raw_median,
         "ratio": raw_median.map(|r| ticks_per_s / r),
         "spin_us": scenario.supervisor.spin_us,
+        "controller": scenario.controller.kind.as_str(),
         "raw_static_ticks_per_s": static_median,
         "ratio_static": static_median.map(|r| ticks_per_s / r),
         "raw_static_ticks_per_s_rounds": static_tps,
@@ -502,6 +506,7 @@ mod tests {
             rounds: 2,
             split: false,
             spin_us: 0,
+            controller: ControllerKind::NmSsc,
         };
         let scenario = super::super::paper3_like(8, Topology::All, 1.0).unwrap();
         let peaks = Peaks {
