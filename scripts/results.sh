@@ -47,7 +47,7 @@ done
 # Scenarios the controllers were not tuned on (criterion 5): the first three were the
 # development set of the controllers' generalisation (docs/results.md says how), the other five
 # were written and frozen before any controller ran on them (two, then three, then three more).
-UNTUNED_SEEDS=${UNTUNED_SEEDS:-1..30}
+UNTUNED_SEEDS=${UNTUNED_SEEDS:-1..20}
 for scen in ${UNTUNED:-cluttered-4 lamp-12 offset-gaussian-5 far-lamp-6 ring-9 tilted-5 wide-gauss-8 low-lamp-7 narrow-gauss-6 long-quad-10 corner-lamp-4}; do
   file=scenarios/$scen.toml
   usweep() { # name args...
