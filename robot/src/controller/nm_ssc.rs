@@ -22,7 +22,8 @@
 //!    ξ = J − ν is the ESC's; the same J goes into the fit and the beacon.
 //! 3. Each robot fits an isotropic quadratic (with a heading term for the detector's
 //!    baseline) to its own readings along its own path ([`QuadFit`], forgetting with travel
-//!    over `fit_memory_m`); the fit's well-determined peak is its own source estimate. Its
+//!    over `fit_memory_m`); the fit's well-determined peak, where the full quadratic places it
+//!    too ([`QuadFit::peak_of_any_shape`]), is its own source estimate. Its
 //!    share of the team estimate follows W-MSR over the neighbours' reported shares, pulled
 //!    towards its own estimate with time constant `estimate_tau_s`, less for a vaguer fit
 //!    ([`SharedEstimate`], [`innovation`]). The robot is pulled, with gain `consensus_gain`,
