@@ -8,20 +8,11 @@ fn with_fixture(mode: &str, extra: &[&str]) -> (i32, serde_json::Value, std::pat
     let id = run_id();
     let out = out_dir(&id);
     let program = format!("1={}", fixture("fleet-fixture-robot").display());
-    let mut args = vec![
-        "run",
-        "paper-3",
-        "--duration",
-        "5",
-        "--robot-program",
-        &program,
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
+    let mut args = run_args(
+        &["paper-3", "--duration", "5", "--robot-program", &program],
         &id,
-        "-q",
-        "--no-plots",
-    ];
+        &out,
+    );
     args.extend_from_slice(extra);
     let r = fleet(&args).env("FLEET_FIXTURE", mode).output().unwrap();
     assert!(

@@ -195,18 +195,7 @@ fn run_with_sigkill(
 ) -> (Option<i32>, std::path::PathBuf) {
     let id = run_id();
     let out = out_dir(&id);
-    let mut args = vec![
-        "run",
-        "paper-3",
-        "--duration",
-        "120",
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "-q",
-        "--no-plots",
-    ];
+    let mut args = run_args(&["paper-3", "--duration", "120"], &id, &out);
     args.extend_from_slice(extra);
     let mut fleet = spawn_fleet(&args);
     Monitor::attach(&id, 3).wait_for_tick(300);
@@ -294,16 +283,7 @@ fn a_fault_that_kills_the_world_closes_the_record_with_its_events() {
         "world-kill.toml",
         "name = \"world-kill\"\nduration_s = 5.0\n[[faults]]\nkind = \"kill\"\nprocess = \"world\"\nat_s = 1.0\n",
     );
-    let r = run_fleet(&[
-        "run",
-        file.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "-q",
-        "--no-plots",
-    ]);
+    let r = run_fleet(&run_args(&[file.to_str().unwrap()], &id, &out));
     assert_eq!(r.status.code(), Some(1));
     let msgs = messages(&out.join("run.mcap"));
     let csv = csv_rows(&out);
@@ -319,22 +299,7 @@ fn a_fault_that_kills_the_world_closes_the_record_with_its_events() {
 
 #[test]
 fn fleet_plot_works_from_either_record_alone() {
-    let id = run_id();
-    let out = out_dir(&id);
-    let r = run_fleet(&[
-        "run",
-        "paper-3",
-        "--duration",
-        "1",
-        "--set",
-        "record_every=5",
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "-q",
-        "--no-plots",
-    ]);
+    let (r, _, out) = run_fresh(&["paper-3", "--duration", "1", "--set", "record_every=5"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let csv = std::fs::read(out.join("trajectory.csv")).unwrap();
     // record_every thins every per-tick channel alike.

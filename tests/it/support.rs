@@ -58,29 +58,33 @@ pub fn run_fleet(args: &[&str]) -> Output {
     fleet(args).output().expect("fleet starts")
 }
 
-/// Starts `fleet` in the background; its stderr goes to a file beside the test outputs
-/// (`fleet-tests/stderr-<pid>-<n>.log`), so nothing blocks on a full pipe.
+/// The arguments of `fleet run` with `args` into `out` under run id `id`, quiet and without
+/// plots.
+pub fn run_args<'a>(args: &[&'a str], id: &'a str, out: &'a Path) -> Vec<&'a str> {
+    let mut all = vec!["run"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&[
+        "--out",
+        out.to_str().unwrap(),
+        "--run-id",
+        id,
+        "-q",
+        "--no-plots",
+    ]);
+    all
+}
+
 /// `fleet run` with `args` into a fresh folder under a fresh run id, quiet and without plots:
 /// its output, the run id and the folder.
 pub fn run_fresh(args: &[&str]) -> (Output, String, PathBuf) {
     let id = run_id();
     let out = out_dir(&id);
-    let r = {
-        let mut all = vec!["run"];
-        all.extend_from_slice(args);
-        all.extend_from_slice(&[
-            "--out",
-            out.to_str().unwrap(),
-            "--run-id",
-            &id,
-            "-q",
-            "--no-plots",
-        ]);
-        run_fleet(&all)
-    };
+    let r = run_fleet(&run_args(args, &id, &out));
     (r, id, out)
 }
 
+/// Starts `fleet` in the background; its stderr goes to a file beside the test outputs
+/// (`fleet-tests/stderr-<pid>-<n>.log`), so nothing blocks on a full pipe.
 pub fn spawn_fleet(args: &[&str]) -> Child {
     static N: AtomicU32 = AtomicU32::new(0);
     let dir = std::env::temp_dir().join("fleet-tests");

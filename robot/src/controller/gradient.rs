@@ -733,34 +733,30 @@ impl QuadFit {
             (None, Some(_)) => true,
             _ => false,
         };
-        if anisotropic {
-            let (rss, dof) = full?;
-            Some(Fitted {
-                theta: t8?,
+        let full_model = match (t8, full, lu8) {
+            (Some(theta), Some((rss, dof)), Some(lu)) => Some(Model {
+                theta,
                 rss,
                 dof,
-                full: true,
-                lu: Elim::Full(lu8?),
+                lu: Elim::Full(lu),
+            }),
+            _ => None,
+        };
+        if anisotropic {
+            Some(Fitted {
+                chosen: full_model?,
                 alt: None,
             })
         } else {
             let (rss, dof) = iso?;
-            let alt = match (t8, full, lu8) {
-                (Some(theta), Some((rss, dof)), Some(lu)) => Some(Alternative {
-                    theta,
+            Some(Fitted {
+                chosen: Model {
+                    theta: expand(&t6?),
                     rss,
                     dof,
-                    lu,
-                }),
-                _ => None,
-            };
-            Some(Fitted {
-                theta: expand(&t6?),
-                rss,
-                dof,
-                full: false,
-                lu: Elim::Isotropic(lu6?),
-                alt,
+                    lu: Elim::Isotropic(lu6?),
+                },
+                alt: full_model,
             })
         }
     }
@@ -768,12 +764,12 @@ impl QuadFit {
     /// The fitted model (its level a is the common one), if the readings determine one.
     pub fn model(&self) -> Option<Quad> {
         let o = self.origin?;
-        self.fitted().map(|f| quad(o, &f.theta))
+        self.fitted().map(|f| quad(o, &f.chosen.theta))
     }
 
     /// Whether the readings reject an isotropic model (and the fit is the full quadratic).
     pub fn anisotropic(&self) -> bool {
-        self.fitted().is_some_and(|f| f.full)
+        self.fitted().is_some_and(|f| f.chosen.full())
     }
 
     /// The fitted heading term κ.
@@ -784,7 +780,7 @@ impl QuadFit {
     /// The solution [a, b_x, b_y, h_xx, h_xy, h_yy, κ_x, κ_y] of the fit, if the readings
     /// determine it.
     pub fn solution(&self) -> Option<[f64; NF]> {
-        self.fitted().map(|f| f.theta)
+        self.fitted().map(|f| f.chosen.theta)
     }
 
     /// What the fit `theta` ([`solution`](Self::solution)) says a reading of the robot in
@@ -820,7 +816,7 @@ impl QuadFit {
         scratch: &mut Vec<[f64; 2]>,
     ) -> Option<f64> {
         let o = self.origin?;
-        let fit = self.fitted()?;
+        let fit = &self.fitted()?.chosen;
         if fit.dof < MIN_FIT_DOF {
             return None;
         }
@@ -871,24 +867,19 @@ impl QuadFit {
     /// [`peak`](Self::peak), but where the readings kept the isotropic model, only if the
     /// full quadratic through the same readings places a peak too, within [`PEAK_STD_MAX_M`]
     /// of its place and itself determined to that; the doubt is then the larger of the
-    /// isotropic standard deviation and the distance between the two peaks. The F test keeps the isotropic model where the readings cannot reject it, not where the
-    /// field is isotropic: readings along one robot's path, mostly along one axis, fit an
-    /// isotropic model whose curvature is that axis's, and an elongated peak (curvature 3:1)
-    /// then lands most of the way back towards the robot along the other axis, with a
-    /// standard deviation that knows nothing of it (nm-ssc's own estimate, docs/controllers.md).
+    /// isotropic standard deviation and the distance between the two peaks. The F test keeps
+    /// the isotropic model where the readings cannot reject it, not where the field is
+    /// isotropic: readings along one robot's path, mostly along one axis, fit an isotropic
+    /// model whose curvature is that axis's, and an elongated peak (curvature 3:1) then lands
+    /// most of the way back towards the robot along the other axis, with a standard deviation
+    /// that knows nothing of it (nm-ssc's own estimate, docs/controllers.md).
     pub fn peak_of_any_shape(&self) -> Option<Peak> {
         let p = self.peak()?;
         let fit = self.fitted()?;
         let Some(alt) = &fit.alt else {
-            return fit.full.then_some(p);
+            return fit.chosen.full().then_some(p);
         };
-        let q = candidate_of(
-            self.origin?,
-            &alt.theta,
-            alt.rss,
-            alt.dof,
-            &Elim::Full(alt.lu),
-        )?;
+        let q = candidate_of(self.origin?, alt)?;
         let apart = (p.at[0] - q.at[0]).hypot(p.at[1] - q.at[1]);
         let std_m = p.std_m.max(apart);
         (q.std_m <= PEAK_STD_MAX_M && std_m <= PEAK_STD_MAX_M).then_some(Peak { std_m, ..p })
@@ -897,25 +888,23 @@ impl QuadFit {
     /// The model's peak however uncertain its place: a negative definite Hessian whose
     /// largest curvature is negative beyond doubt, from enough readings.
     pub fn candidate(&self) -> Option<Peak> {
-        let fit = self.fitted()?;
-        candidate_of(self.origin?, &fit.theta, fit.rss, fit.dof, &fit.lu)
+        candidate_of(self.origin?, &self.fitted()?.chosen)
     }
 }
 
-/// The peak of the model `theta` about `o` (residual sum `rss` over `dof` degrees of freedom,
-/// normal matrix eliminated in `lu`) however uncertain its place: a negative definite Hessian
+/// The peak of `model` about `o` however uncertain its place: a negative definite Hessian
 /// whose largest curvature is negative beyond doubt, from enough readings.
-fn candidate_of(o: [f64; 2], theta: &[f64; NF], rss: f64, dof: f64, lu: &Elim) -> Option<Peak> {
-    if dof < MIN_FIT_DOF {
+fn candidate_of(o: [f64; 2], model: &Model) -> Option<Peak> {
+    if model.dof < MIN_FIT_DOF {
         return None;
     }
-    let q = quad(o, theta);
+    let q = quad(o, &model.theta);
     if !q.has_peak() {
         return None;
     }
     let at = q.stationary()?;
     // A floor on the noise keeps an exact fit honest about its rounding.
-    let sigma2 = (rss / dof).max(1e-8);
+    let sigma2 = (model.rss / model.dof).max(1e-8);
     // The peak p solves H (p − o) = −b; its derivatives with respect to the parameters
     // (delta method): ∂p/∂b = −H⁻¹, ∂p/∂h_k = −H⁻¹ (∂H/∂h_k) (p − o).
     let [xx, xy, yy] = q.hessian();
@@ -932,7 +921,7 @@ fn candidate_of(o: [f64; 2], theta: &[f64; NF], rss: f64, dof: f64, lu: &Elim) -
         for (k, col) in dh.iter().enumerate() {
             j[3 + k] = -(row[0] * col[0] + row[1] * col[1]);
         }
-        var += lu.quadratic_form(j)?;
+        var += model.lu.quadratic_form(j)?;
     }
     let std_m = (sigma2 * var).max(0.0).sqrt();
     // The largest curvature, λ = uᵀ H u with u its unit eigenvector (∂λ/∂h = uᵀ ∂H u),
@@ -953,7 +942,7 @@ fn candidate_of(o: [f64; 2], theta: &[f64; NF], rss: f64, dof: f64, lu: &Elim) -
     jl[3] = 2.0 * u[0] * u[0];
     jl[4] = 2.0 * u[0] * u[1];
     jl[5] = 2.0 * u[1] * u[1];
-    let var_l = lu.quadratic_form(jl)?;
+    let var_l = model.lu.quadratic_form(jl)?;
     if lambda + PEAK_CURVATURE_Z * (sigma2 * var_l).max(0.0).sqrt() >= 0.0 {
         return None;
     }
@@ -981,29 +970,32 @@ pub const ANISOTROPY_F: f64 = 7.0;
 /// A solved [`QuadFit`].
 #[derive(Debug, Clone)]
 struct Fitted {
+    /// The model fitted: the isotropic one, or the full quadratic.
+    chosen: Model,
+    /// Where the isotropic model was chosen: the full quadratic through the same readings, if
+    /// they determine it ([`QuadFit::peak_of_any_shape`]).
+    alt: Option<Model>,
+}
+
+/// One least-squares model of a [`QuadFit`]'s readings.
+#[derive(Debug, Clone)]
+struct Model {
     /// The solution in the full parameters.
     theta: [f64; NF],
     rss: f64,
     dof: f64,
-    /// The full quadratic (else the isotropic one).
-    full: bool,
-    /// The elimination of the normal matrix of the model fitted.
+    /// The elimination of the model's normal matrix.
     lu: Elim,
-    /// Where the isotropic model was kept: the full quadratic through the same readings, if
-    /// they determine it.
-    alt: Option<Alternative>,
 }
 
-/// The full quadratic fitted beside a kept isotropic one ([`QuadFit::peak_of_any_shape`]).
-#[derive(Debug, Clone)]
-struct Alternative {
-    theta: [f64; NF],
-    rss: f64,
-    dof: f64,
-    lu: Lu<NF>,
+impl Model {
+    /// The full quadratic (else the isotropic one).
+    fn full(&self) -> bool {
+        matches!(self.lu, Elim::Full(_))
+    }
 }
 
-/// The eliminated normal matrix M of a [`Fitted`] model.
+/// The eliminated normal matrix M of a [`Model`].
 #[derive(Debug, Clone, Copy)]
 enum Elim {
     Full(Lu<NF>),
