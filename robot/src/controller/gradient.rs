@@ -31,66 +31,154 @@ use super::wmsr::{Dedup, SharedEstimate};
 use super::{Clock, Controller, Neighbour, Output, Params, Sense};
 
 /// Solves the n×n system `a x = b` by Gaussian elimination with partial pivoting; `None`
-/// when a pivot is negligible against the matrix's scale.
-pub fn solve<const N: usize>(a: [[f64; N]; N], b: [f64; N]) -> Option<[f64; N]> {
-    Lu::factor(a)?.solve(b)
-}
-
-/// The elimination of [`solve`] kept for many right-hand sides: the same pivots, multipliers
-/// and order of operations, so `Lu::factor(a)?.solve(b)` is bit for bit `solve(a, b)` at the
-/// cost of the back substitution only (O(N²) instead of O(N³) per right-hand side).
-#[derive(Debug, Clone, Copy)]
-pub struct Lu<const N: usize> {
-    /// The eliminated matrix: its upper triangle is U.
-    u: [[f64; N]; N],
-    /// `f[k][i]`: the multiple of row k taken from row i at step k.
-    f: [[f64; N]; N],
-    /// `pivot[k]`: the row swapped with row k at step k.
-    pivot: [usize; N],
-}
-
-impl<const N: usize> Lu<N> {
-    /// Eliminates `a`; `None` when a pivot is negligible against the matrix's scale.
-    pub fn factor(mut a: [[f64; N]; N]) -> Option<Lu<N>> {
-        let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
-        if !(scale > 0.0 && scale.is_finite()) {
+/// when a pivot is negligible against the matrix's scale or the solution is not finite.
+pub fn solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
+    let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+    if !(scale > 0.0 && scale.is_finite()) {
+        return None;
+    }
+    for k in 0..N {
+        let p = (k..N).max_by(|&i, &j| a[i][k].abs().total_cmp(&a[j][k].abs()))?;
+        if a[p][k].abs() <= 1e-13 * scale {
             return None;
         }
-        let mut f = [[0.0; N]; N];
-        let mut pivot = [0; N];
-        for k in 0..N {
-            let p = (k..N).max_by(|&i, &j| a[i][k].abs().total_cmp(&a[j][k].abs()))?;
-            if a[p][k].abs() <= 1e-13 * scale {
-                return None;
+        a.swap(k, p);
+        b.swap(k, p);
+        for i in k + 1..N {
+            let m = a[i][k] / a[k][k];
+            for j in k..N {
+                a[i][j] -= m * a[k][j];
             }
-            a.swap(k, p);
-            pivot[k] = p;
-            for i in k + 1..N {
-                let m = a[i][k] / a[k][k];
-                f[k][i] = m;
-                for j in k..N {
-                    a[i][j] -= m * a[k][j];
-                }
-            }
+            b[i] -= m * b[k];
         }
-        Some(Lu { u: a, f, pivot })
+    }
+    let mut x = [0.0; N];
+    for k in (0..N).rev() {
+        let s: f64 = (k + 1..N).map(|j| a[k][j] * x[j]).sum();
+        x[k] = (b[k] - s) / a[k][k];
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+/// The Cholesky factor L (M = L Lᵀ) of a symmetric positive definite matrix, or of its
+/// leading `rank` × `rank` block, kept for many right-hand sides: a least-squares fit's
+/// normal matrix, whose inverse gives the variances of parameter combinations,
+/// jᵀ M⁻¹ j = |L⁻¹ j|², one forward substitution each (no pivoting and, with the diagonal's
+/// reciprocals kept, no division). The factor of a leading block is the leading block of the
+/// factor, so one factorisation serves nested models whose parameters come first.
+#[derive(Debug, Clone, Copy)]
+pub struct Chol<const N: usize> {
+    /// L below and on the diagonal (row-major; the upper triangle is unused).
+    l: [[f64; N]; N],
+    /// 1 / L_kk.
+    inv_diag: [f64; N],
+    /// How many leading rows are factored.
+    rank: usize,
+}
+
+impl<const N: usize> Chol<N> {
+    /// Factors the symmetric `a` (its lower triangle is read); `None` unless it is positive
+    /// definite with every pivot above 1e-13 of the matrix's scale (as [`solve`] refuses a
+    /// negligible pivot).
+    pub fn factor(a: &[[f64; N]; N]) -> Option<Chol<N>> {
+        let c = Self::leading(a);
+        (c.rank == N).then_some(c)
     }
 
-    /// The solution of `a x = b` for the factored `a`; `None` unless it is finite.
-    pub fn solve(&self, mut b: [f64; N]) -> Option<[f64; N]> {
-        for k in 0..N {
-            b.swap(k, self.pivot[k]);
-            for i in k + 1..N {
-                b[i] -= self.f[k][i] * b[k];
+    /// Factors the largest leading block of `a` that [`factor`](Self::factor) accepts.
+    pub fn leading(a: &[[f64; N]; N]) -> Chol<N> {
+        let mut c = Chol {
+            l: [[0.0; N]; N],
+            inv_diag: [0.0; N],
+            rank: 0,
+        };
+        let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+        if !(scale > 0.0 && scale.is_finite()) {
+            return c;
+        }
+        for i in 0..N {
+            for j in 0..=i {
+                let mut s = a[i][j];
+                for k in 0..j {
+                    s -= c.l[i][k] * c.l[j][k];
+                }
+                if i == j {
+                    if !(s > 1e-13 * scale) {
+                        return c;
+                    }
+                    let d = s.sqrt();
+                    c.l[i][i] = d;
+                    c.inv_diag[i] = 1.0 / d;
+                } else {
+                    c.l[i][j] = s * c.inv_diag[j];
+                }
             }
+            c.rank = i + 1;
         }
-        let a = &self.u;
+        c
+    }
+
+    /// How many leading rows are factored.
+    pub fn rank(&self) -> usize {
+        self.rank
+    }
+
+    /// L⁻¹ b in the leading `n` entries (n ≤ rank); the others are left as they are.
+    fn forward(&self, mut b: [f64; N], n: usize) -> [f64; N] {
+        if n >= N && self.rank == N {
+            // The same loop with bounds the compiler knows.
+            for i in 0..N {
+                let mut s = b[i];
+                for k in 0..i {
+                    s -= self.l[i][k] * b[k];
+                }
+                b[i] = s * self.inv_diag[i];
+            }
+            return b;
+        }
+        for i in 0..n.min(self.rank) {
+            let mut s = b[i];
+            for k in 0..i {
+                s -= self.l[i][k] * b[k];
+            }
+            b[i] = s * self.inv_diag[i];
+        }
+        b
+    }
+
+    /// Lᵀ⁻¹ z in the leading `n` entries, the others zero.
+    fn backward(&self, z: [f64; N], n: usize) -> [f64; N] {
+        let n = n.min(self.rank);
         let mut x = [0.0; N];
-        for k in (0..N).rev() {
-            let s: f64 = (k + 1..N).map(|j| a[k][j] * x[j]).sum();
-            x[k] = (b[k] - s) / a[k][k];
+        for i in (0..n).rev() {
+            let mut s = z[i];
+            for k in i + 1..n {
+                s -= self.l[k][i] * x[k];
+            }
+            x[i] = s * self.inv_diag[i];
         }
+        x
+    }
+
+    /// The solution of `a x = b` for the factored `a` (all of it); `None` unless it is
+    /// factored whole and the solution is finite.
+    pub fn solve(&self, b: [f64; N]) -> Option<[f64; N]> {
+        if self.rank < N {
+            return None;
+        }
+        let x = self.backward(self.forward(b, N), N);
         x.iter().all(|v| v.is_finite()).then_some(x)
+    }
+
+    /// jᵀ A⁻¹ j = |L⁻¹ j|² for the leading `n` × `n` block A of the factored matrix and the
+    /// leading `n` entries of `j`; `None` unless that block is factored and the value finite.
+    pub fn quadratic_form(&self, j: [f64; N], n: usize) -> Option<f64> {
+        if n > self.rank {
+            return None;
+        }
+        let z = self.forward(j, n);
+        let q: f64 = z[..n].iter().map(|v| v * v).sum();
+        q.is_finite().then_some(q)
     }
 }
 
@@ -542,7 +630,7 @@ struct Slot {
 /// for every robot of the team (it shares the ambient light), and that a robot which turns
 /// while it moves would otherwise read as a slope. The levels are eliminated in closed form
 /// (the normal equations of the shared parameters are the per-robot sums less their
-/// projections on the level), so the fit is a 6×6 solve whatever the number of robots.
+/// projections on the level), so the fit is one 8×8 factorisation whatever the number of robots.
 ///
 /// Readings taken again and again at one spot then only pin that robot's level and say
 /// nothing about the shape, as they should. Old readings fade with the distance the robot
@@ -550,9 +638,11 @@ struct Slot {
 /// robot at rest keeps what it has learned instead of letting it fade into a degenerate fit.
 ///
 /// The fit is solved once per change of its readings: [`fitted`](Self::fitted) keeps its
-/// result (and the eliminations of its normal matrices, for the variances that
+/// result (and the Cholesky factor of its normal matrix, for the variances that
 /// [`misfit`](Self::misfit) and [`candidate`](Self::candidate) need) until the next
-/// [`add`](Self::add) or [`fade`](Self::fade).
+/// [`add`](Self::add) or [`fade`](Self::fade). One factorisation serves the isotropic and the
+/// full model: in the nested basis of [`nested`] the isotropic parameters come first, and the
+/// factor of a leading block is the leading block of the factor.
 #[derive(Debug, Clone)]
 pub struct QuadFit {
     origin: Option<[f64; 2]>,
@@ -713,52 +803,46 @@ impl QuadFit {
         if n.w < NF as f64 {
             return None;
         }
-        let (m6, y6) = isotropic(&n.m, &n.y);
-        let lu6 = Lu::factor(m6);
-        let lu8 = Lu::factor(n.m);
-        let t6 = lu6.as_ref().and_then(|lu| lu.solve(y6));
-        let t8 = lu8.as_ref().and_then(|lu| lu.solve(n.y));
-        let rss = |t: &[f64], y: &[f64]| {
-            (n.zz - t.iter().zip(y).map(|(a, b)| a * b).sum::<f64>()).max(0.0)
-        };
+        // In the nested basis the isotropic parameters come first, so one factorisation
+        // serves both models, and the forward substitution of y gives both residual sums.
+        let (m, y) = nested(&n.m, &n.y);
+        let chol = Chol::leading(&m);
+        if chol.rank() < NI {
+            return None;
+        }
+        let z = chol.forward(y, NF);
+        let explained = |k: usize| z[..k].iter().map(|v| v * v).sum::<f64>();
         let base = n.w - self.active.len() as f64;
-        let iso = t6.map(|t| (rss(&t, &y6), base - NI as f64));
-        let full = t8.map(|t| (rss(&t, &n.y), base - NF as f64));
-        let anisotropic = match (iso, full) {
-            (Some((r6, _)), Some((r8, d8))) if d8 > 0.0 => {
+        let model = |k: usize| {
+            let t = chol.backward(z, k);
+            t.iter().all(|v| v.is_finite()).then(|| Model {
+                theta: unnest(&t),
+                rss: (n.zz - explained(k)).max(0.0),
+                dof: base - k as f64,
+                lu: Elim { chol, params: k },
+            })
+        };
+        let iso = model(NI);
+        let full = (chol.rank() == NF).then(|| model(NF)).flatten();
+        let anisotropic = match (&iso, &full) {
+            (Some(i), Some(f)) if f.dof > 0.0 => {
                 // The F statistic of the two anisotropic terms.
-                let f = 0.5 * (r6 - r8) / (r8 / d8).max(1e-300);
-                f > ANISOTROPY_F
+                let stat = 0.5 * (i.rss - f.rss) / (f.rss / f.dof).max(1e-300);
+                stat > ANISOTROPY_F
             }
             (None, Some(_)) => true,
             _ => false,
         };
-        let full_model = match (t8, full, lu8) {
-            (Some(theta), Some((rss, dof)), Some(lu)) => Some(Model {
-                theta,
-                rss,
-                dof,
-                lu: Elim::Full(lu),
-            }),
-            _ => None,
-        };
-        if anisotropic {
-            Some(Fitted {
-                chosen: full_model?,
-                alt: None,
-            })
+        let (chosen, alt) = if anisotropic {
+            (full?, None)
         } else {
-            let (rss, dof) = iso?;
-            Some(Fitted {
-                chosen: Model {
-                    theta: expand(&t6?),
-                    rss,
-                    dof,
-                    lu: Elim::Isotropic(lu6?),
-                },
-                alt: full_model,
-            })
-        }
+            (iso?, full)
+        };
+        Some(Fitted {
+            chosen,
+            alt,
+            candidate: OnceCell::new(),
+        })
     }
 
     /// The fitted model (its level a is the common one), if the readings determine one.
@@ -888,7 +972,9 @@ impl QuadFit {
     /// The model's peak however uncertain its place: a negative definite Hessian whose
     /// largest curvature is negative beyond doubt, from enough readings.
     pub fn candidate(&self) -> Option<Peak> {
-        candidate_of(self.origin?, &self.fitted()?.chosen)
+        let o = self.origin?;
+        let fit = self.fitted()?;
+        *fit.candidate.get_or_init(|| candidate_of(o, &fit.chosen))
     }
 }
 
@@ -975,6 +1061,8 @@ struct Fitted {
     /// Where the isotropic model was chosen: the full quadratic through the same readings, if
     /// they determine it ([`QuadFit::peak_of_any_shape`]).
     alt: Option<Model>,
+    /// The chosen model's [`candidate_of`], once asked for.
+    candidate: OnceCell<Option<Peak>>,
 }
 
 /// One least-squares model of a [`QuadFit`]'s readings.
@@ -991,58 +1079,65 @@ struct Model {
 impl Model {
     /// The full quadratic (else the isotropic one).
     fn full(&self) -> bool {
-        matches!(self.lu, Elim::Full(_))
+        self.lu.params == NF
     }
 }
 
-/// The eliminated normal matrix M of a [`Model`].
+/// The eliminated normal matrix M of a [`Model`]: the factor of the normal matrix in the
+/// nested basis ([`nested`]), of which the model's `params` leading parameters are its own.
 #[derive(Debug, Clone, Copy)]
-enum Elim {
-    Full(Lu<NF>),
-    Isotropic(Lu<NI>),
+struct Elim {
+    chol: Chol<NF>,
+    params: usize,
 }
 
 impl Elim {
-    /// jᵀ M⁻¹ j for `j` in the full parameters (the isotropic curvature c stands for h_xx and
-    /// h_yy, whose entries it sums; h_xy has none): a parameter combination's variance over
-    /// σ². `None` if the solve is not finite.
+    /// jᵀ M⁻¹ j for `j` in the full parameters: a parameter combination's variance over σ².
+    /// `None` if it is not finite.
     fn quadratic_form(&self, j: [f64; NF]) -> Option<f64> {
-        match self {
-            Elim::Full(lu) => {
-                let v = lu.solve(j)?;
-                Some((0..NF).map(|i| j[i] * v[i]).sum::<f64>())
-            }
-            Elim::Isotropic(lu) => {
-                let ji = [j[0], j[1], j[2], j[3] + j[5], j[6], j[7]];
-                let v = lu.solve(ji)?;
-                Some((0..NI).map(|i| ji[i] * v[i]).sum::<f64>())
-            }
-        }
+        // θ = Tᵀ θ' for the nested parameters θ', so jᵀ θ = (T j)ᵀ θ'.
+        let jn = [j[0], j[1], j[2], j[3] + j[5], j[6], j[7], j[3] - j[5], j[4]];
+        self.chol.quadratic_form(jn, self.params)
     }
 }
 
-/// The normal equations of the isotropic model: c stands for h_xx and h_yy, h_xy is zero.
-fn isotropic(m: &[[f64; NF]; NF], y: &[f64; NF]) -> ([[f64; NI]; NI], [f64; NI]) {
-    // Which full parameters each isotropic one stands for.
-    const MAP: [&[usize]; NI] = [&[0], &[1], &[2], &[3, 5], &[6], &[7]];
-    let mut mi = [[0.0; NI]; NI];
-    let mut yi = [0.0; NI];
+/// The normal equations in the nested basis [a, b_x, b_y, c, κ_x, κ_y, e, g] of the
+/// features [1, dx, dy, dx² + dy², cos θ, sin θ, dx² − dy², dx·dy]: the isotropic model is its
+/// first six parameters (h_xx = c + e, h_yy = c − e, h_xy = g with e = g = 0), the full
+/// quadratic all eight.
+fn nested(m: &[[f64; NF]; NF], y: &[f64; NF]) -> ([[f64; NF]; NF], [f64; NF]) {
+    // Each nested feature as a combination of the full ones (index, coefficient).
+    const MAP: [&[(usize, f64)]; NF] = [
+        &[(0, 1.0)],
+        &[(1, 1.0)],
+        &[(2, 1.0)],
+        &[(3, 1.0), (5, 1.0)],
+        &[(6, 1.0)],
+        &[(7, 1.0)],
+        &[(3, 1.0), (5, -1.0)],
+        &[(4, 1.0)],
+    ];
+    let mut mn = [[0.0; NF]; NF];
+    let mut yn = [0.0; NF];
     for (i, ri) in MAP.iter().enumerate() {
-        for (j, rj) in MAP.iter().enumerate() {
-            mi[i][j] = ri
-                .iter()
-                .flat_map(|&k| rj.iter().map(move |&l| (k, l)))
-                .map(|(k, l)| m[k][l])
-                .sum();
+        for (j, rj) in MAP.iter().enumerate().take(i + 1) {
+            let mut v = 0.0;
+            for &(k, a) in ri.iter() {
+                for &(l, b) in rj.iter() {
+                    v += a * b * m[k][l];
+                }
+            }
+            mn[i][j] = v;
+            mn[j][i] = v;
         }
-        yi[i] = ri.iter().map(|&k| y[k]).sum();
+        yn[i] = ri.iter().map(|&(k, a)| a * y[k]).sum();
     }
-    (mi, yi)
+    (mn, yn)
 }
 
-/// An isotropic solution in the full parameters.
-fn expand(t: &[f64; NI]) -> [f64; NF] {
-    [t[0], t[1], t[2], t[3], 0.0, t[3], t[4], t[5]]
+/// A nested solution ([`nested`]) in the full parameters.
+fn unnest(t: &[f64; NF]) -> [f64; NF] {
+    [t[0], t[1], t[2], t[3] + t[6], t[7], t[3] - t[6], t[4], t[5]]
 }
 
 /// The model of a [`QuadFit`] solution about the origin `o`.
@@ -1166,8 +1261,10 @@ pub fn formation_radius(n: usize, spacing: f64) -> f64 {
 pub struct Formation {
     spacing: f64,
     pts: Vec<[f64; 2]>,
-    order: Vec<usize>,
-    ring: Vec<(f64, usize)>,
+    /// The points' squared distances from the estimate and indices, nearest first.
+    order: Vec<(f64, usize)>,
+    /// A shell's members: bearing from the estimate, index, unit vector from it.
+    ring: Vec<(f64, usize, [f64; 2])>,
     dedup: Dedup,
     /// The shells for `layout_n` robots, and the scratch that computes them.
     layout: Vec<(usize, f64)>,
@@ -1230,11 +1327,11 @@ impl Formation {
         }
         let d2 = |p: &[f64; 2]| (p[0] - x[0]).powi(2) + (p[1] - x[1]).powi(2);
         self.order.clear();
-        self.order.extend(0..self.pts.len());
-        let pts = &self.pts;
         self.order
-            .sort_unstable_by(|&a, &b| d2(&pts[a]).total_cmp(&d2(&pts[b])).then(a.cmp(&b)));
-        let rank = self.order.iter().position(|&i| i == 0).unwrap_or(0);
+            .extend(self.pts.iter().enumerate().map(|(i, p)| (d2(p), i)));
+        self.order
+            .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let rank = self.order.iter().position(|&(_, i)| i == 0).unwrap_or(0);
         if self.layout_n != self.pts.len() {
             self.layout_n = self.pts.len();
             shells(
@@ -1253,19 +1350,30 @@ impl Formation {
                 }
                 // The shell's members in the order of their bearings.
                 self.ring.clear();
-                for &i in &self.order[start..start + m] {
+                for &(_, i) in &self.order[start..start + m] {
                     let p = self.pts[i];
-                    self.ring.push(((p[1] - x[1]).atan2(p[0] - x[0]), i));
+                    let d = [p[0] - x[0], p[1] - x[1]];
+                    let r = d[0].hypot(d[1]);
+                    let u = if r > 0.0 {
+                        [d[0] / r, d[1] / r]
+                    } else {
+                        [1.0, 0.0]
+                    };
+                    self.ring.push((d[1].atan2(d[0]), i, u));
                 }
                 self.ring
                     .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
                 let step = core::f64::consts::TAU / m as f64;
+                // Σ (cos, sin)(bearing − k·step): each bearing's unit vector turned back by
+                // k·step, the turn (cos, sin)(k·step) itself advanced by one step at a time.
+                let (s1, c1) = step.sin_cos();
+                let (mut ck, mut sk) = (1.0, 0.0);
                 let (mut c, mut sn) = (0.0, 0.0);
                 let mut mine = 0;
-                for (k, &(bearing, i)) in self.ring.iter().enumerate() {
-                    let off = bearing - step * k as f64;
-                    c += off.cos();
-                    sn += off.sin();
+                for (k, &(_, i, u)) in self.ring.iter().enumerate() {
+                    c += u[0] * ck + u[1] * sk;
+                    sn += u[1] * ck - u[0] * sk;
+                    (ck, sk) = (ck * c1 - sk * s1, sk * c1 + ck * s1);
                     if i == 0 {
                         mine = k;
                     }
@@ -1678,6 +1786,47 @@ mod tests {
         assert!(solve([[0.0, 0.0], [0.0, 0.0]], [1.0, 2.0]).is_none());
         assert!((min_eigen_2x2(2.0, 0.0, 1.0) - 1.0).abs() < 1e-12);
         assert!(min_eigen_2x2(1.0, 1.0, 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_cholesky_factor_solves_gives_variances_and_stops_where_its_leading_block_does() {
+        // A symmetric positive definite 4×4 matrix.
+        let a = [
+            [4.0, 1.0, 0.5, 0.2],
+            [1.0, 3.0, 0.3, 0.1],
+            [0.5, 0.3, 2.0, 0.4],
+            [0.2, 0.1, 0.4, 1.5],
+        ];
+        let b = [1.0, -2.0, 0.5, 3.0];
+        let c = Chol::factor(&a).unwrap();
+        let x = c.solve(b).unwrap();
+        let x_lu = solve(a, b).unwrap();
+        for (p, q) in x.iter().zip(x_lu) {
+            assert!((p - q).abs() < 1e-12, "{x:?} against {x_lu:?}");
+        }
+        // jᵀ A⁻¹ j, and that of the leading 2×2 block alone.
+        let j = [0.3, -1.0, 2.0, 0.5];
+        let v = solve(a, j).unwrap();
+        let q: f64 = (0..4).map(|i| j[i] * v[i]).sum();
+        assert!((c.quadratic_form(j, 4).unwrap() - q).abs() < 1e-12);
+        let v2 = solve([[4.0, 1.0], [1.0, 3.0]], [0.3, -1.0]).unwrap();
+        let q2 = 0.3 * v2[0] - v2[1];
+        assert!((c.quadratic_form(j, 2).unwrap() - q2).abs() < 1e-12);
+        // A matrix whose third row repeats the first: its leading 2×2 block is all there is.
+        let s = [
+            [4.0, 1.0, 4.0, 0.2],
+            [1.0, 3.0, 1.0, 0.1],
+            [4.0, 1.0, 4.0, 0.4],
+            [0.2, 0.1, 0.4, 1.5],
+        ];
+        assert!(Chol::factor(&s).is_none());
+        let lead = Chol::leading(&s);
+        assert_eq!(lead.rank(), 2);
+        assert!(lead.solve(b).is_none());
+        assert!(lead.quadratic_form(j, 3).is_none());
+        assert!((lead.quadratic_form(j, 2).unwrap() - q2).abs() < 1e-12);
+        // Not positive definite.
+        assert!(Chol::factor(&[[1.0, 2.0], [2.0, 1.0]]).is_none());
     }
 
     #[test]

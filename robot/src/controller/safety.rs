@@ -197,18 +197,20 @@ fn pair_barrier(q: [f64; 2], qj: [f64; 2], reach: f64) -> ([f64; 2], f64) {
 
 /// A pose advanced by `t` seconds of constant (v, ω) along the exact unicycle arc.
 pub fn advance(pose: [f64; 3], v: f64, omega: f64, t: f64) -> [f64; 3] {
+    advance_sin_cos(pose, v, omega, t).0
+}
+
+/// [`advance`], with the sine and cosine of the heading it arrives at.
+pub fn advance_sin_cos(pose: [f64; 3], v: f64, omega: f64, t: f64) -> ([f64; 3], (f64, f64)) {
     let [x, y, th] = pose;
     let dth = omega * t;
+    let (s0, c0) = th.sin_cos();
     if dth.abs() < 1e-9 {
-        let (s, c) = th.sin_cos();
-        [x + v * t * c, y + v * t * s, th + dth]
+        ([x + v * t * c0, y + v * t * s0, th + dth], (s0, c0))
     } else {
         let r = v / omega;
-        [
-            x + r * ((th + dth).sin() - th.sin()),
-            y - r * ((th + dth).cos() - th.cos()),
-            th + dth,
-        ]
+        let (s1, c1) = (th + dth).sin_cos();
+        ([x + r * (s1 - s0), y - r * (c1 - c0), th + dth], (s1, c1))
     }
 }
 
@@ -496,17 +498,16 @@ impl SafetyFilter {
             }
             let stale = sense.tick.saturating_sub(nb.tick);
             let ahead = stale.min(MAX_EXTRAPOLATION_TICKS) as f64 * sense.dt_s;
-            let pj = advance(nb.pose, nb.velocity[0], nb.velocity[1], ahead);
+            let (pj, (sj, cj)) = advance_sin_cos(nb.pose, nb.velocity[0], nb.velocity[1], ahead);
             // A neighbour backing up has its control point behind it; its velocity tells.
             let lj = if nb.velocity[0] < 0.0 {
                 -self.ell
             } else {
                 self.ell
             };
-            let qj = [pj[0] + lj * pj[2].cos(), pj[1] + lj * pj[2].sin()];
+            let qj = [pj[0] + lj * cj, pj[1] + lj * sj];
             let (a, h) = pair_barrier(q, qj, reach);
             let silent = stale > SILENT_AFTER_TICKS;
-            let (sj, cj) = pj[2].sin_cos();
             let b = if silent {
                 // All of it, with the held command of the silent robot.
                 let (vj, wj) = (nb.velocity[0], nb.velocity[1]);
@@ -532,7 +533,8 @@ impl SafetyFilter {
             if !s.iter().all(|v| v.is_finite()) {
                 continue;
             }
-            let qj = [s[0] + self.ell * s[2].cos(), s[1] + self.ell * s[2].sin()];
+            let (sn, cs) = s[2].sin_cos();
+            let qj = [s[0] + self.ell * cs, s[1] + self.ell * sn];
             let (a, h) = pair_barrier(q, qj, reach);
             if dot(a, a) > 0.0 {
                 self.push(
