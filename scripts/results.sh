@@ -2,7 +2,7 @@
 # Regenerates the measured tables of docs/results.md: 100 seeds of paper-3 and of paper-7 for
 # every configuration the issue asks for, each a `fleet sweep`, then one table per scenario.
 #
-#   scripts/results.sh                 # all of it (about 30 minutes on 2 cores)
+#   scripts/results.sh                 # all of it (about 35 minutes on 2 cores)
 #   SEEDS=1..10 UNTUNED_SEEDS=1..5 scripts/results.sh     # a quick look
 #   UNTUNED="tilted-5 low-lamp-7" scripts/results.sh      # only these untuned scenarios
 #
@@ -45,10 +45,11 @@ for scen in $PAPER; do
 done
 
 # Scenarios the controllers were not tuned on (criterion 5): the first three were the
-# development set of the controllers' generalisation (docs/results.md says how), the other five
-# were written and frozen before any controller ran on them (two, then three, then three more).
+# development set of the controllers' generalisation (docs/results.md says how), the others
+# were written and frozen before any controller ran on them (two, then three, then three, then
+# four more).
 UNTUNED_SEEDS=${UNTUNED_SEEDS:-1..20}
-for scen in ${UNTUNED:-cluttered-4 lamp-12 offset-gaussian-5 far-lamp-6 ring-9 tilted-5 wide-gauss-8 low-lamp-7 narrow-gauss-6 long-quad-10 corner-lamp-4}; do
+for scen in ${UNTUNED:-cluttered-4 lamp-12 offset-gaussian-5 far-lamp-6 ring-9 tilted-5 wide-gauss-8 low-lamp-7 narrow-gauss-6 long-quad-10 corner-lamp-4 dim-gauss-7 wall-lamp-5 wide-quad-14 ring-lamp-6}; do
   file=scenarios/$scen.toml
   usweep() { # name args...
     local name=$1

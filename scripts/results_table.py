@@ -76,6 +76,10 @@ def main():
         ("narrow-gauss-6", "held out, third set"),
         ("long-quad-10", "held out, third set"),
         ("corner-lamp-4", "held out, third set"),
+        ("dim-gauss-7", "held out, fourth set"),
+        ("wall-lamp-5", "held out, fourth set"),
+        ("wide-quad-14", "held out, fourth set"),
+        ("ring-lamp-6", "held out, fourth set"),
     ]
     if untuned_seeds and any((base / u).exists() for u, _ in untuned):
         body += [
@@ -85,10 +89,11 @@ def main():
             f"Seeds {untuned_seeds} of each scenario file in `scenarios/` (lockstep, release "
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
-            "written and frozen before any controller ran on them (the first set two revisions "
-            "ago, the second before the previous revision's runs, the third before this "
-            "revision's). This revision's nm-ssc change came from diagnosing a failure of "
-            "tilted-5, so of the held-out sets only the third is still clean for nm-ssc.",
+            "written and frozen before any controller ran on them (four sets, each written "
+            "before the revision that first ran it; the fourth is this revision's). This revision's nm-ssc change came from diagnosing "
+            "the failures of narrow-gauss-6 (the previous one's from tilted-5), and its QuadFit "
+            "change (a Cholesky factorisation, for speed) moves every run by rounding, so of the "
+            "held-out sets only the fourth is clean for either controller.",
         ]
         for u, role in untuned:
             if (base / u).exists():

@@ -37,8 +37,7 @@ use super::esc::phase;
 use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
-    clamp_norm, deadband, fit_plane, trim, Formation, NoiseLevel, QuadFit, DEADBAND_M,
-    MISFIT_RATIO, OWN,
+    clamp_norm, deadband, fit_plane, Formation, NoiseLevel, QuadFit, DEADBAND_M, MISFIT_RATIO, OWN,
 };
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
 use super::wmsr::{innovation, Dedup, SharedEstimate};
@@ -74,6 +73,14 @@ pub const SLOPE_SPEED_M_S: f64 = 0.1;
 /// if that peak lies [`UNSETTLE_M`] beyond its slot by this many of its standard deviations.
 pub const UNSETTLE_Z: f64 = 1.0;
 
+/// A robot with no estimate, neither its own nor the team's, keeps within this distance
+/// (metres) of the centre of the neighbours it hears, so that a team exploring a field too
+/// flat to read stays within hearing of whoever finds the source.
+pub const TETHER_M: f64 = 1.0;
+
+/// How fast, m/s, a robot with no estimate moves up the team's slope ([`NmSsc::gather`]).
+pub const TEAM_ASCENT_M_S: f64 = 0.3;
+
 /// The nm-ssc controller.
 #[derive(Debug, Clone)]
 pub struct NmSsc {
@@ -107,7 +114,6 @@ pub struct NmSsc {
     headings: Vec<f64>,
     keep: Vec<bool>,
     scratch: Vec<[f64; 2]>,
-    resid: Vec<f64>,
     dedup: Dedup,
 }
 
@@ -147,7 +153,6 @@ impl NmSsc {
             headings: Vec::with_capacity(MAX_ROBOTS + 1),
             keep: Vec::with_capacity(MAX_ROBOTS + 1),
             scratch: Vec::with_capacity(MAX_ROBOTS + 1),
-            resid: vec![0.0; MAX_ROBOTS + 1],
             dedup: Dedup::default(),
         }
     }
@@ -162,35 +167,86 @@ impl NmSsc {
         &self.fit
     }
 
+    /// Where a robot with no estimate, neither its own nor the team's, heads (a velocity of
+    /// the control point): to the centre of the neighbours that report an estimate, if it
+    /// hears any (fewer than W-MSR needs to adopt theirs, 2F + 1, or it would have one), else
+    /// back to within [`TETHER_M`] of the centre of all it hears. Positions only, which a
+    /// liar does not falsify (it lies about its light and its estimate, and moves honestly):
+    /// following a liar's position leads where its honest controller goes, and once the
+    /// followers read the field themselves, W-MSR takes over.
+    fn gather(&mut self, pos: [f64; 2], neighbours: &[Neighbour], tick: u64) -> [f64; 2] {
+        self.dedup.clear();
+        let (mut all, mut n_all) = ([0.0; 2], 0usize);
+        let (mut rep, mut n_rep) = ([0.0; 2], 0usize);
+        for nb in neighbours {
+            let fresh = tick.saturating_sub(nb.tick) <= SILENT_AFTER_TICKS;
+            let p = [nb.pose[0], nb.pose[1]];
+            if !fresh || !p.iter().all(|v| v.is_finite()) || !self.dedup.first(nb.id) {
+                continue;
+            }
+            all = [all[0] + p[0], all[1] + p[1]];
+            n_all += 1;
+            if nb.estimate.is_some_and(|e| e.iter().all(|v| v.is_finite())) {
+                rep = [rep[0] + p[0], rep[1] + p[1]];
+                n_rep += 1;
+            }
+        }
+        let centre = if n_rep > 0 {
+            [rep[0] / n_rep as f64, rep[1] / n_rep as f64]
+        } else if n_all > 0 {
+            [all[0] / n_all as f64, all[1] / n_all as f64]
+        } else {
+            return [0.0; 2];
+        };
+        let d = [centre[0] - pos[0], centre[1] - pos[1]];
+        let r = d[0].hypot(d[1]);
+        let mut u = if r > TETHER_M {
+            let k = self.pull * (r - TETHER_M) / r;
+            [k * d[0], k * d[1]]
+        } else {
+            [0.0; 2]
+        };
+        // Where the team's readings slope beyond doubt, the team climbs it together.
+        if let Some(g) = self.team_slope() {
+            u = [u[0] + TEAM_ASCENT_M_S * g[0], u[1] + TEAM_ASCENT_M_S * g[1]];
+        }
+        clamp_norm(u, self.v_max)
+    }
+
     /// The direction up the field where the team stands, from this tick's readings of the
-    /// robot and its neighbours (`pts`): a least-squares plane through them after the F
-    /// readings that fit the others worst are dropped (the own one never); `None`
-    /// unless there are at least 4 + F readings and the slope differs from zero by
-    /// [`SLOPE_Z`] standard errors.
+    /// robot and its neighbours (`pts`): a least-squares plane through them after F readings
+    /// are dropped (the own one never), one at a time, each the one without which the plane
+    /// through the rest fits best; `None` unless there are at least 4 + F readings and the
+    /// slope differs from zero by [`SLOPE_Z`] standard errors.
     fn team_slope(&mut self) -> Option<[f64; 2]> {
         let n = self.pts.len();
         if n < 4 + self.f {
             return None;
         }
         self.keep.iter_mut().for_each(|k| *k = true);
-        // Trim as gradient's fit does (standardised residuals against a quadratic through the
-        // readings); where a formation puts every robot on one ring round the estimate, a
-        // quadratic is undetermined there, and the readings farthest from the plane are
-        // dropped instead, one by one.
-        trim(&self.pts, &mut self.keep, self.f, 0, &mut self.resid);
-        if self.keep.iter().filter(|k| !**k).count() < self.f {
-            self.keep.iter_mut().for_each(|k| *k = true);
-            for _ in 0..self.f {
-                let plane = fit_plane(&self.pts, &self.keep)?;
-                let off = |k: usize| {
-                    let p = self.pts[k];
-                    (p[2] - plane.at([p[0], p[1]])).abs()
-                };
-                let worst = (1..n)
-                    .filter(|&i| self.keep[i])
-                    .max_by(|&i, &j| off(i).total_cmp(&off(j)))?;
-                self.keep[worst] = false;
+        for _ in 0..self.f {
+            let mut best: Option<(f64, usize)> = None;
+            for i in 1..n {
+                if !self.keep[i] {
+                    continue;
+                }
+                self.keep[i] = false;
+                if let Some(plane) = fit_plane(&self.pts, &self.keep) {
+                    let rss: f64 = self
+                        .pts
+                        .iter()
+                        .zip(&self.keep)
+                        .filter(|(_, k)| **k)
+                        .map(|(p, _)| (p[2] - plane.at([p[0], p[1]])).powi(2))
+                        .sum();
+                    if best.is_none_or(|(b, _)| rss < b) {
+                        best = Some((rss, i));
+                    }
+                }
+                self.keep[i] = true;
             }
+            let (_, worst) = best?;
+            self.keep[worst] = false;
         }
         let plane = fit_plane(&self.pts, &self.keep)?;
         let (mut ss, mut rr) = (0.0, 0.0);
@@ -349,6 +405,10 @@ impl Controller for NmSsc {
         // that a robot at the estimate can turn on the spot without being dragged round it),
         // and the push that spreads a crowd round it.
         let mut u_coop = self.filter.spread(sense, neighbours);
+        if slot.is_none() {
+            let gather = self.gather(pos, neighbours, sense.tick);
+            u_coop = [u_coop[0] + gather[0], u_coop[1] + gather[1]];
+        }
         if let Some((_, slot)) = slot {
             let pull = clamp_norm(
                 [
@@ -475,6 +535,92 @@ mod tests {
         c.pts.truncate(4);
         c.keep.truncate(4);
         assert_eq!(c.team_slope(), None);
+    }
+
+    /// A team spread unevenly, a gentle slope rising east, and the westernmost reading a
+    /// liar's, far too bright: leaving each reading out in turn finds it.
+    #[test]
+    fn the_team_slope_finds_a_liar_at_the_edge_of_the_team() {
+        let at = [
+            [0.0, 0.0],
+            [0.4, 0.3],
+            [0.7, -0.2],
+            [0.3, -0.6],
+            [0.9, 0.5],
+            [-0.9, 0.4],
+        ];
+        let offsets = [0.01, -0.02, 0.015, -0.01, 0.02, 0.0];
+        let mut c = NmSsc::new(&params(true));
+        c.pts.clear();
+        c.keep.clear();
+        for (k, p) in at.iter().enumerate() {
+            let z = if k == 5 {
+                10.0
+            } else {
+                0.2 * p[0] + offsets[k]
+            };
+            c.pts.push([p[0], p[1], z]);
+            c.keep.push(true);
+        }
+        let u = c.team_slope().expect("the honest readings slope east");
+        assert!(u[0] > 0.9, "{u:?}");
+        assert!(!c.keep[5], "the liar is the reading dropped");
+        // Kept, it would turn the slope west.
+        c.f = 0;
+        assert!(c.team_slope().is_none_or(|u| u[0] < 0.0));
+    }
+
+    fn neighbour(id: u32, p: [f64; 2], estimate: Option<[f64; 2]>) -> Neighbour {
+        Neighbour {
+            id,
+            tick: 0,
+            pose: [p[0], p[1], 0.0],
+            velocity: [0.0; 2],
+            light: 1.0,
+            estimate,
+        }
+    }
+
+    /// Without an estimate a robot keeps within TETHER_M of the centre of those it hears, or
+    /// of those that report an estimate, if any; inside that it is left alone (on flat
+    /// readings: no slope to climb).
+    #[test]
+    fn a_robot_without_an_estimate_stays_within_hearing() {
+        let mut c = NmSsc::new(&params(true));
+        let nbs = [
+            neighbour(1, [0.0, 0.0], None),
+            neighbour(2, [0.0, 0.3], None),
+            neighbour(3, [0.3, 0.0], None),
+            neighbour(4, [-0.3, -0.3], None),
+        ];
+        let flat = |c: &mut NmSsc, own: [f64; 2], nbs: &[Neighbour]| {
+            c.pts.clear();
+            c.keep.clear();
+            c.pts.push([own[0], own[1], 1.0]);
+            c.keep.push(true);
+            for nb in nbs {
+                c.pts.push([nb.pose[0], nb.pose[1], 1.0]);
+                c.keep.push(true);
+            }
+        };
+        // 2 m east of the centre (0, 0): pulled back west by pull · (2 − TETHER_M).
+        flat(&mut c, [2.0, 0.0], &nbs);
+        let u = c.gather([2.0, 0.0], &nbs, 0);
+        let want = (c.pull * (2.0 - TETHER_M)).min(c.v_max);
+        assert!((u[0] + want).abs() < 1e-9 && u[1].abs() < 1e-9, "{u:?}");
+        // Within the tether: nothing.
+        flat(&mut c, [0.5, 0.0], &nbs);
+        assert_eq!(c.gather([0.5, 0.0], &nbs, 0), [0.0; 2]);
+        // One neighbour reports an estimate: its position is the centre.
+        let mut with_rep = nbs;
+        with_rep[1] = neighbour(2, [0.0, 1.8], Some([5.0, 5.0]));
+        flat(&mut c, [0.0, -0.2], &with_rep);
+        let u = c.gather([0.0, -0.2], &with_rep, 0);
+        assert!(u[0].abs() < 1e-9 && u[1] > 0.0, "{u:?}");
+        // A neighbour silent too long does not count.
+        let stale = [neighbour(1, [3.0, 0.0], None)];
+        flat(&mut c, [0.0, 0.0], &stale);
+        assert_eq!(c.gather([0.0, 0.0], &stale, 1000), [0.0; 2]);
     }
 
     #[test]
