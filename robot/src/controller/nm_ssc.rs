@@ -28,7 +28,9 @@
 //!    towards its own estimate with time constant `estimate_tau_s`, less for a vaguer fit
 //!    ([`SharedEstimate`], [`innovation`]). The robot is pulled, with gain `consensus_gain`,
 //!    to its slot of the team's formation round the shared estimate ([`Formation`]); the pull
-//!    is added to the ESC command as a velocity of the control point.
+//!    is added to the ESC command as a velocity of the control point. A robot with no
+//!    estimate at all, on a field flat to its own fit, stays within hearing of the team and
+//!    climbs the team's slope with it ([`NmSsc::gather`]).
 //! 4. The sum passes the safety filter ([`SafetyFilter`]) before it becomes (v, ω).
 
 use ipc_types::scenario::DitherOn;
@@ -37,7 +39,8 @@ use super::esc::phase;
 use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
-    clamp_norm, deadband, fit_plane, Formation, NoiseLevel, QuadFit, DEADBAND_M, MISFIT_RATIO, OWN,
+    clamp_norm, deadband, fit_plane, trim, Formation, NoiseLevel, QuadFit, DEADBAND_M,
+    MISFIT_RATIO, OWN,
 };
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
 use super::wmsr::{innovation, Dedup, SharedEstimate};
@@ -73,17 +76,32 @@ pub const SLOPE_SPEED_M_S: f64 = 0.1;
 /// if that peak lies [`UNSETTLE_M`] beyond its slot by this many of its standard deviations.
 pub const UNSETTLE_Z: f64 = 1.0;
 
-/// A robot with no estimate, neither its own nor the team's, keeps within this distance
-/// (metres) of the centre of the neighbours it hears, so that a team exploring a field too
-/// flat to read stays within hearing of whoever finds the source.
+/// A robot with no estimate, neither its own nor the team's, and a field flat to its own fit
+/// keeps within this distance (metres) of the centre of the neighbours it hears, so that a
+/// team exploring a field too flat to read stays within hearing of whoever finds the source
+/// ([`NmSsc::gather`]).
 pub const TETHER_M: f64 = 1.0;
 
 /// How fast, m/s, a robot with no estimate moves up the team's slope ([`NmSsc::gather`]).
 pub const TEAM_ASCENT_M_S: f64 = 0.3;
 
+/// How [`NmSsc::team_slope`] drops the F readings it does not trust.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Trimming {
+    /// Those with the largest standardised residuals against a quadratic through all of them
+    /// (gradient's [`trim`]), else the farthest from the plane: the settled team's
+    /// correction, where a robot stands still in a formation and a reading left out of a
+    /// best-fitting subset would make spurious slopes look significant.
+    Residuals,
+    /// One at a time, each the one without which the plane through the rest fits best: the
+    /// team without an estimate, spread unevenly, whose climb a liar must not steer.
+    LeaveOneOut,
+}
+
 /// The nm-ssc controller.
 #[derive(Debug, Clone)]
 pub struct NmSsc {
+    robots: usize,
     omega0: f64,
     amplitude: f64,
     omega_d: f64,
@@ -114,6 +132,7 @@ pub struct NmSsc {
     headings: Vec<f64>,
     keep: Vec<bool>,
     scratch: Vec<[f64; 2]>,
+    resid: Vec<f64>,
     dedup: Dedup,
 }
 
@@ -123,6 +142,7 @@ impl NmSsc {
         let t = p.cfg.tunables();
         let filter = SafetyFilter::new(p);
         Self {
+            robots: p.robots as usize,
             omega0: p.cfg.omega0,
             amplitude: t.dither_amplitude,
             omega_d: t.dither_omega,
@@ -153,6 +173,7 @@ impl NmSsc {
             headings: Vec::with_capacity(MAX_ROBOTS + 1),
             keep: Vec::with_capacity(MAX_ROBOTS + 1),
             scratch: Vec::with_capacity(MAX_ROBOTS + 1),
+            resid: vec![0.0; MAX_ROBOTS + 1],
             dedup: Dedup::default(),
         }
     }
@@ -167,47 +188,45 @@ impl NmSsc {
         &self.fit
     }
 
-    /// Where a robot with no estimate, neither its own nor the team's, heads (a velocity of
-    /// the control point): to the centre of the neighbours that report an estimate, if it
-    /// hears any (fewer than W-MSR needs to adopt theirs, 2F + 1, or it would have one), else
-    /// back to within [`TETHER_M`] of the centre of all it hears. Positions only, which a
-    /// liar does not falsify (it lies about its light and its estimate, and moves honestly):
-    /// following a liar's position leads where its honest controller goes, and once the
-    /// followers read the field themselves, W-MSR takes over.
-    fn gather(&mut self, pos: [f64; 2], neighbours: &[Neighbour], tick: u64) -> [f64; 2] {
+    /// Where a robot with no estimate (neither its own nor the team's) and not even an
+    /// uncertain peak in its own fit heads, as a velocity of the control point: back to
+    /// within [`TETHER_M`] of the centre of the neighbours it hears, unless it hears every
+    /// live teammate (then it cannot drift out of hearing), and, where the team's readings
+    /// slope beyond doubt ([`team_slope`](Self::team_slope), leaving each reading out in
+    /// turn), up that slope at [`TEAM_ASCENT_M_S`]. Positions only for the centre, which a
+    /// liar does not falsify (it lies about its light and its estimate, and moves honestly).
+    fn gather(
+        &mut self,
+        pos: [f64; 2],
+        neighbours: &[Neighbour],
+        tick: u64,
+        dead: usize,
+    ) -> [f64; 2] {
         self.dedup.clear();
-        let (mut all, mut n_all) = ([0.0; 2], 0usize);
-        let (mut rep, mut n_rep) = ([0.0; 2], 0usize);
+        let (mut sum, mut heard) = ([0.0; 2], 0usize);
         for nb in neighbours {
             let fresh = tick.saturating_sub(nb.tick) <= SILENT_AFTER_TICKS;
             let p = [nb.pose[0], nb.pose[1]];
-            if !fresh || !p.iter().all(|v| v.is_finite()) || !self.dedup.first(nb.id) {
-                continue;
-            }
-            all = [all[0] + p[0], all[1] + p[1]];
-            n_all += 1;
-            if nb.estimate.is_some_and(|e| e.iter().all(|v| v.is_finite())) {
-                rep = [rep[0] + p[0], rep[1] + p[1]];
-                n_rep += 1;
+            if fresh && p.iter().all(|v| v.is_finite()) && self.dedup.first(nb.id) {
+                sum = [sum[0] + p[0], sum[1] + p[1]];
+                heard += 1;
             }
         }
-        let centre = if n_rep > 0 {
-            [rep[0] / n_rep as f64, rep[1] / n_rep as f64]
-        } else if n_all > 0 {
-            [all[0] / n_all as f64, all[1] / n_all as f64]
-        } else {
+        if heard == 0 {
             return [0.0; 2];
-        };
+        }
+        let centre = [sum[0] / heard as f64, sum[1] / heard as f64];
         let d = [centre[0] - pos[0], centre[1] - pos[1]];
         let r = d[0].hypot(d[1]);
-        let mut u = if r > TETHER_M {
+        let hears_all = heard + 1 + dead >= self.robots;
+        let mut u = if r > TETHER_M && !hears_all {
             let k = self.pull * (r - TETHER_M) / r;
             [k * d[0], k * d[1]]
         } else {
             [0.0; 2]
         };
         // Where the team's readings slope beyond doubt, the team climbs it together.
-        if let Some(g) = self.team_slope() {
+        if let Some(g) = self.team_slope(Trimming::LeaveOneOut) {
             u = [u[0] + TEAM_ASCENT_M_S * g[0], u[1] + TEAM_ASCENT_M_S * g[1]];
         }
         clamp_norm(u, self.v_max)
@@ -215,38 +234,62 @@ impl NmSsc {
 
     /// The direction up the field where the team stands, from this tick's readings of the
     /// robot and its neighbours (`pts`): a least-squares plane through them after F readings
-    /// are dropped (the own one never), one at a time, each the one without which the plane
-    /// through the rest fits best; `None` unless there are at least 4 + F readings and the
-    /// slope differs from zero by [`SLOPE_Z`] standard errors.
-    fn team_slope(&mut self) -> Option<[f64; 2]> {
+    /// are dropped (the own one never) as `trimming` says; `None` unless there are at least
+    /// 4 + F readings and the slope differs from zero by [`SLOPE_Z`] standard errors.
+    fn team_slope(&mut self, trimming: Trimming) -> Option<[f64; 2]> {
         let n = self.pts.len();
         if n < 4 + self.f {
             return None;
         }
         self.keep.iter_mut().for_each(|k| *k = true);
-        for _ in 0..self.f {
-            let mut best: Option<(f64, usize)> = None;
-            for i in 1..n {
-                if !self.keep[i] {
-                    continue;
-                }
-                self.keep[i] = false;
-                if let Some(plane) = fit_plane(&self.pts, &self.keep) {
-                    let rss: f64 = self
-                        .pts
-                        .iter()
-                        .zip(&self.keep)
-                        .filter(|(_, k)| **k)
-                        .map(|(p, _)| (p[2] - plane.at([p[0], p[1]])).powi(2))
-                        .sum();
-                    if best.is_none_or(|(b, _)| rss < b) {
-                        best = Some((rss, i));
+        match trimming {
+            Trimming::Residuals => {
+                // Trim as gradient's fit does (standardised residuals against a quadratic
+                // through the readings); where a formation puts every robot on one ring round
+                // the estimate, a quadratic is undetermined there, and the readings farthest
+                // from the plane are dropped instead, one by one.
+                trim(&self.pts, &mut self.keep, self.f, 0, &mut self.resid);
+                if self.keep.iter().filter(|k| !**k).count() < self.f {
+                    self.keep.iter_mut().for_each(|k| *k = true);
+                    for _ in 0..self.f {
+                        let plane = fit_plane(&self.pts, &self.keep)?;
+                        let off = |k: usize| {
+                            let p = self.pts[k];
+                            (p[2] - plane.at([p[0], p[1]])).abs()
+                        };
+                        let worst = (1..n)
+                            .filter(|&i| self.keep[i])
+                            .max_by(|&i, &j| off(i).total_cmp(&off(j)))?;
+                        self.keep[worst] = false;
                     }
                 }
-                self.keep[i] = true;
             }
-            let (_, worst) = best?;
-            self.keep[worst] = false;
+            Trimming::LeaveOneOut => {
+                for _ in 0..self.f {
+                    let mut best: Option<(f64, usize)> = None;
+                    for i in 1..n {
+                        if !self.keep[i] {
+                            continue;
+                        }
+                        self.keep[i] = false;
+                        if let Some(plane) = fit_plane(&self.pts, &self.keep) {
+                            let rss: f64 = self
+                                .pts
+                                .iter()
+                                .zip(&self.keep)
+                                .filter(|(_, k)| **k)
+                                .map(|(p, _)| (p[2] - plane.at([p[0], p[1]])).powi(2))
+                                .sum();
+                            if best.is_none_or(|(b, _)| rss < b) {
+                                best = Some((rss, i));
+                            }
+                        }
+                        self.keep[i] = true;
+                    }
+                    let (_, worst) = best?;
+                    self.keep[worst] = false;
+                }
+            }
         }
         let plane = fit_plane(&self.pts, &self.keep)?;
         let (mut ss, mut rr) = (0.0, 0.0);
@@ -330,7 +373,7 @@ impl Controller for NmSsc {
         // peak is not where the team is, and the robot moves its share of the estimate up the
         // slope, at SLOPE_SPEED_M_S, until they no longer do.
         let shared = if peak.is_none() && self.settled {
-            match self.team_slope() {
+            match self.team_slope(Trimming::Residuals) {
                 Some(u) => {
                     let step = SLOPE_SPEED_M_S * sense.dt_s;
                     self.shared.shift([u[0] * step, u[1] * step])
@@ -405,8 +448,9 @@ impl Controller for NmSsc {
         // that a robot at the estimate can turn on the spot without being dragged round it),
         // and the push that spreads a crowd round it.
         let mut u_coop = self.filter.spread(sense, neighbours);
-        if slot.is_none() {
-            let gather = self.gather(pos, neighbours, sense.tick);
+        // No estimate and a field flat to the own fit: keep with the team and climb with it.
+        if slot.is_none() && self.fit.candidate().is_none() {
+            let gather = self.gather(pos, neighbours, sense.tick, sense.dead.len());
             u_coop = [u_coop[0] + gather[0], u_coop[1] + gather[1]];
         }
         if let Some((_, slot)) = slot {
@@ -511,22 +555,28 @@ mod tests {
         let mut c = NmSsc::new(&params(true));
         assert_eq!(c.f, 1, "paper defaults: F = 1");
         with(&mut c, &slope, None);
-        let u = c.team_slope().expect("a clear slope");
+        let u = c.team_slope(Trimming::Residuals).expect("a clear slope");
         let want = [1.0 / 1.25f64.sqrt(), 0.5 / 1.25f64.sqrt()];
         assert!(
             (u[0] - want[0]).abs() < 0.02 && (u[1] - want[1]).abs() < 0.02,
             "{u:?}"
         );
         with(&mut c, &|_| 5.0, None);
-        assert_eq!(c.team_slope(), None, "flat readings");
+        assert_eq!(c.team_slope(Trimming::Residuals), None, "flat readings");
         // Reading 3 sits at (−0.2, 0) and claims 10: trimmed, the slope is the plane's.
         with(&mut c, &slope, Some(10.0));
-        let u = c.team_slope().expect("a clear slope without the liar");
+        let u = c
+            .team_slope(Trimming::Residuals)
+            .expect("a clear slope without the liar");
+        assert!(u[0] > 0.8, "{u:?}");
+        let u = c
+            .team_slope(Trimming::LeaveOneOut)
+            .expect("left out in turn, too");
         assert!(u[0] > 0.8, "{u:?}");
         c.f = 0;
         with(&mut c, &slope, Some(10.0));
         assert!(
-            c.team_slope().is_none_or(|u| u[0] < 0.0),
+            c.team_slope(Trimming::Residuals).is_none_or(|u| u[0] < 0.0),
             "the lie turns it"
         );
         // Too few readings for F = 1 to trim anything: no slope at all.
@@ -534,7 +584,7 @@ mod tests {
         with(&mut c, &slope, None);
         c.pts.truncate(4);
         c.keep.truncate(4);
-        assert_eq!(c.team_slope(), None);
+        assert_eq!(c.team_slope(Trimming::Residuals), None);
     }
 
     /// A team spread unevenly, a gentle slope rising east, and the westernmost reading a
@@ -562,12 +612,16 @@ mod tests {
             c.pts.push([p[0], p[1], z]);
             c.keep.push(true);
         }
-        let u = c.team_slope().expect("the honest readings slope east");
+        let u = c
+            .team_slope(Trimming::LeaveOneOut)
+            .expect("the honest readings slope east");
         assert!(u[0] > 0.9, "{u:?}");
         assert!(!c.keep[5], "the liar is the reading dropped");
         // Kept, it would turn the slope west.
         c.f = 0;
-        assert!(c.team_slope().is_none_or(|u| u[0] < 0.0));
+        assert!(c
+            .team_slope(Trimming::LeaveOneOut)
+            .is_none_or(|u| u[0] < 0.0));
     }
 
     fn neighbour(id: u32, p: [f64; 2], estimate: Option<[f64; 2]>) -> Neighbour {
@@ -581,15 +635,17 @@ mod tests {
         }
     }
 
-    /// Without an estimate a robot keeps within TETHER_M of the centre of those it hears, or
-    /// of those that report an estimate, if any; inside that it is left alone (on flat
-    /// readings: no slope to climb).
+    /// Without an estimate a robot keeps within TETHER_M of the centre of those it hears,
+    /// unless it hears the whole team; inside that it is left alone (on flat readings: no
+    /// slope to climb).
     #[test]
     fn a_robot_without_an_estimate_stays_within_hearing() {
-        let mut c = NmSsc::new(&params(true));
+        let mut p = params(true);
+        p.robots = 10;
+        let mut c = NmSsc::new(&p);
         let nbs = [
             neighbour(1, [0.0, 0.0], None),
-            neighbour(2, [0.0, 0.3], None),
+            neighbour(2, [0.0, 0.3], Some([5.0, 5.0])),
             neighbour(3, [0.3, 0.0], None),
             neighbour(4, [-0.3, -0.3], None),
         ];
@@ -605,22 +661,31 @@ mod tests {
         };
         // 2 m east of the centre (0, 0): pulled back west by pull · (2 − TETHER_M).
         flat(&mut c, [2.0, 0.0], &nbs);
-        let u = c.gather([2.0, 0.0], &nbs, 0);
+        let u = c.gather([2.0, 0.0], &nbs, 0, 0);
         let want = (c.pull * (2.0 - TETHER_M)).min(c.v_max);
         assert!((u[0] + want).abs() < 1e-9 && u[1].abs() < 1e-9, "{u:?}");
         // Within the tether: nothing.
         flat(&mut c, [0.5, 0.0], &nbs);
-        assert_eq!(c.gather([0.5, 0.0], &nbs, 0), [0.0; 2]);
-        // One neighbour reports an estimate: its position is the centre.
-        let mut with_rep = nbs;
-        with_rep[1] = neighbour(2, [0.0, 1.8], Some([5.0, 5.0]));
-        flat(&mut c, [0.0, -0.2], &with_rep);
-        let u = c.gather([0.0, -0.2], &with_rep, 0);
-        assert!(u[0].abs() < 1e-9 && u[1] > 0.0, "{u:?}");
+        assert_eq!(c.gather([0.5, 0.0], &nbs, 0, 0), [0.0; 2]);
+        // Hearing every live teammate (four neighbours, five dead, itself): nothing either.
+        flat(&mut c, [2.0, 0.0], &nbs);
+        assert_eq!(c.gather([2.0, 0.0], &nbs, 0, 5), [0.0; 2]);
         // A neighbour silent too long does not count.
         let stale = [neighbour(1, [3.0, 0.0], None)];
         flat(&mut c, [0.0, 0.0], &stale);
-        assert_eq!(c.gather([0.0, 0.0], &stale, 1000), [0.0; 2]);
+        assert_eq!(c.gather([0.0, 0.0], &stale, 1000, 0), [0.0; 2]);
+        // On a team slope rising north, it climbs north at TEAM_ASCENT_M_S.
+        flat(&mut c, [0.5, 0.0], &nbs);
+        for q in c.pts.iter_mut() {
+            q[2] = 1.0 + 0.5 * q[1];
+        }
+        c.pts.push([0.2, -0.4, 1.0 - 0.2]);
+        c.keep.push(true);
+        let u = c.gather([0.5, 0.0], &nbs, 0, 0);
+        assert!(
+            u[0].abs() < 1e-6 && (u[1] - TEAM_ASCENT_M_S).abs() < 1e-6,
+            "{u:?}"
+        );
     }
 
     #[test]
