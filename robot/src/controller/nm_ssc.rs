@@ -212,14 +212,15 @@ impl NmSsc {
                 heard += 1;
             }
         }
-        if heard == 0 {
+        // A robot that hears every live teammate cannot drift out of hearing, and its
+        // team's readings reach it as they are: it is left to its own dither and W-MSR.
+        if heard == 0 || heard + 1 + dead >= self.robots {
             return [0.0; 2];
         }
         let centre = [sum[0] / heard as f64, sum[1] / heard as f64];
         let d = [centre[0] - pos[0], centre[1] - pos[1]];
         let r = d[0].hypot(d[1]);
-        let hears_all = heard + 1 + dead >= self.robots;
-        let mut u = if r > TETHER_M && !hears_all {
+        let mut u = if r > TETHER_M {
             let k = self.pull * (r - TETHER_M) / r;
             [k * d[0], k * d[1]]
         } else {
