@@ -189,12 +189,14 @@ impl NmSsc {
     }
 
     /// Where a robot with no estimate (neither its own nor the team's) and not even an
-    /// uncertain peak in its own fit heads, as a velocity of the control point: back to
-    /// within [`TETHER_M`] of the centre of the neighbours it hears, unless it hears every
-    /// live teammate (then it cannot drift out of hearing), and, where the team's readings
-    /// slope beyond doubt ([`team_slope`](Self::team_slope), leaving each reading out in
-    /// turn), up that slope at [`TEAM_ASCENT_M_S`]. Positions only for the centre, which a
-    /// liar does not falsify (it lies about its light and its estimate, and moves honestly).
+    /// uncertain peak in its own fit heads, as a velocity of the control point, while it does
+    /// not hear every live teammate: back to within [`TETHER_M`] of the centre of the
+    /// neighbours it hears, and, where the team's readings slope beyond doubt
+    /// ([`team_slope`](Self::team_slope), leaving each reading out in turn), up that slope at
+    /// [`TEAM_ASCENT_M_S`]. Positions only for the centre, which a liar does not falsify (it
+    /// lies about its light and its estimate, and moves honestly). A robot that hears the whole
+    /// team is left to its own dither and W-MSR: it cannot drift out of hearing, and with the
+    /// climb on in `all` topology the testbed's paper-7 with robot 6 lying lost 3 of 20 runs.
     fn gather(
         &mut self,
         pos: [f64; 2],
