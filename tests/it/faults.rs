@@ -335,7 +335,9 @@ fn two_hundred_kill_and_restart_cycles_leak_nothing() {
     let sup = fleet.id();
     // Files and descriptors come and go as robots die and reconnect, so compare the fewest
     // seen over a stretch of cycles early on with the fewest over a stretch late on: a leak
-    // of one per cycle would raise the floor by 140; sampling under load jitters it by ±2.
+    // of one per cycle would raise the floor by 140; sampling under load jitters it by a few
+    // (shared-memory files once by 6 on a cold CI machine), so files may rise by a tenth of
+    // that leak, 14.
     let monitor = crate::deaths::Monitor::attach(&id, 3);
     let window = |from: u64, to: u64| {
         monitor.wait_for_tick(from);
@@ -378,7 +380,7 @@ fn two_hundred_kill_and_restart_cycles_leak_nothing() {
     );
     assert!(late.1 <= early.1 + 3, "world fds {} -> {}", early.1, late.1);
     assert!(
-        late.2 <= early.2 + 3,
+        late.2 <= early.2 + 14,
         "shared-memory files {} -> {}",
         early.2,
         late.2
