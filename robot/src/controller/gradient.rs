@@ -77,16 +77,10 @@ pub struct Chol<const N: usize> {
 }
 
 impl<const N: usize> Chol<N> {
-    /// Factors the symmetric `a` (its lower triangle is read); `None` unless it is positive
-    /// definite with every pivot above 1e-13 of the matrix's scale (as [`solve`] refuses a
-    /// negligible pivot).
-    pub fn factor(a: &[[f64; N]; N]) -> Option<Chol<N>> {
-        let c = Self::leading(a);
-        (c.rank == N).then_some(c)
-    }
-
-    /// Factors the largest leading block of `a` that [`factor`](Self::factor) accepts.
-    pub fn leading(a: &[[f64; N]; N]) -> Chol<N> {
+    /// Factors the symmetric `a` (its lower triangle is read) as far as it is positive
+    /// definite: the largest leading block whose every pivot lies above 1e-13 of the matrix's
+    /// scale (as [`solve`] refuses a negligible pivot), [`rank`](Self::rank) rows of it.
+    pub fn factor(a: &[[f64; N]; N]) -> Chol<N> {
         let mut c = Chol {
             l: [[0.0; N]; N],
             inv_diag: [0.0; N],
@@ -125,17 +119,6 @@ impl<const N: usize> Chol<N> {
 
     /// L⁻¹ b in the leading `n` entries (n ≤ rank); the others are left as they are.
     fn forward(&self, mut b: [f64; N], n: usize) -> [f64; N] {
-        if n >= N && self.rank == N {
-            // The same loop with bounds the compiler knows.
-            for i in 0..N {
-                let mut s = b[i];
-                for k in 0..i {
-                    s -= self.l[i][k] * b[k];
-                }
-                b[i] = s * self.inv_diag[i];
-            }
-            return b;
-        }
         for i in 0..n.min(self.rank) {
             let mut s = b[i];
             for k in 0..i {
@@ -158,16 +141,6 @@ impl<const N: usize> Chol<N> {
             x[i] = s * self.inv_diag[i];
         }
         x
-    }
-
-    /// The solution of `a x = b` for the factored `a` (all of it); `None` unless it is
-    /// factored whole and the solution is finite.
-    pub fn solve(&self, b: [f64; N]) -> Option<[f64; N]> {
-        if self.rank < N {
-            return None;
-        }
-        let x = self.backward(self.forward(b, N), N);
-        x.iter().all(|v| v.is_finite()).then_some(x)
     }
 
     /// jᵀ A⁻¹ j = |L⁻¹ j|² for the leading `n` × `n` block A of the factored matrix and the
@@ -806,7 +779,7 @@ impl QuadFit {
         // In the nested basis the isotropic parameters come first, so one factorisation
         // serves both models, and the forward substitution of y gives both residual sums.
         let (m, y) = nested(&n.m, &n.y);
-        let chol = Chol::leading(&m);
+        let chol = Chol::factor(&m);
         if chol.rank() < NI {
             return None;
         }
@@ -819,7 +792,7 @@ impl QuadFit {
                 theta: unnest(&t),
                 rss: (n.zz - explained(k)).max(0.0),
                 dof: base - k as f64,
-                lu: Elim { chol, params: k },
+                params: k,
             })
         };
         let iso = model(NI);
@@ -839,6 +812,7 @@ impl QuadFit {
             (iso?, full)
         };
         Some(Fitted {
+            chol,
             chosen,
             alt,
             candidate: OnceCell::new(),
@@ -900,7 +874,8 @@ impl QuadFit {
         scratch: &mut Vec<[f64; 2]>,
     ) -> Option<f64> {
         let o = self.origin?;
-        let fit = &self.fitted()?.chosen;
+        let fitted = self.fitted()?;
+        let fit = &fitted.chosen;
         if fit.dof < MIN_FIT_DOF {
             return None;
         }
@@ -922,7 +897,7 @@ impl QuadFit {
             // median takes out): σ² fᵀ M⁻¹ f.
             let mut f = features8([p[0], p[1]], h, o);
             f[0] = 0.0;
-            let var = fit.lu.quadratic_form(f);
+            let var = fit.quadratic_form(&fitted.chol, f);
             let sd = (spread2 + s2 * var.unwrap_or(f64::INFINITY).max(0.0)).sqrt();
             scratch.push([e, sd]);
         }
@@ -963,7 +938,7 @@ impl QuadFit {
         let Some(alt) = &fit.alt else {
             return fit.chosen.full().then_some(p);
         };
-        let q = candidate_of(self.origin?, alt)?;
+        let q = candidate_of(self.origin?, alt, &fit.chol)?;
         let apart = (p.at[0] - q.at[0]).hypot(p.at[1] - q.at[1]);
         let std_m = p.std_m.max(apart);
         (q.std_m <= PEAK_STD_MAX_M && std_m <= PEAK_STD_MAX_M).then_some(Peak { std_m, ..p })
@@ -974,13 +949,15 @@ impl QuadFit {
     pub fn candidate(&self) -> Option<Peak> {
         let o = self.origin?;
         let fit = self.fitted()?;
-        *fit.candidate.get_or_init(|| candidate_of(o, &fit.chosen))
+        *fit.candidate
+            .get_or_init(|| candidate_of(o, &fit.chosen, &fit.chol))
     }
 }
 
-/// The peak of `model` about `o` however uncertain its place: a negative definite Hessian
-/// whose largest curvature is negative beyond doubt, from enough readings.
-fn candidate_of(o: [f64; 2], model: &Model) -> Option<Peak> {
+/// The peak of `model` (its normal matrix factored in `chol`) about `o` however uncertain its
+/// place: a negative definite Hessian whose largest curvature is negative beyond doubt, from
+/// enough readings.
+fn candidate_of(o: [f64; 2], model: &Model, chol: &Chol<NF>) -> Option<Peak> {
     if model.dof < MIN_FIT_DOF {
         return None;
     }
@@ -1007,7 +984,7 @@ fn candidate_of(o: [f64; 2], model: &Model) -> Option<Peak> {
         for (k, col) in dh.iter().enumerate() {
             j[3 + k] = -(row[0] * col[0] + row[1] * col[1]);
         }
-        var += model.lu.quadratic_form(j)?;
+        var += model.quadratic_form(chol, j)?;
     }
     let std_m = (sigma2 * var).max(0.0).sqrt();
     // The largest curvature, λ = uᵀ H u with u its unit eigenvector (∂λ/∂h = uᵀ ∂H u),
@@ -1028,7 +1005,7 @@ fn candidate_of(o: [f64; 2], model: &Model) -> Option<Peak> {
     jl[3] = 2.0 * u[0] * u[0];
     jl[4] = 2.0 * u[0] * u[1];
     jl[5] = 2.0 * u[1] * u[1];
-    let var_l = model.lu.quadratic_form(jl)?;
+    let var_l = model.quadratic_form(chol, jl)?;
     if lambda + PEAK_CURVATURE_Z * (sigma2 * var_l).max(0.0).sqrt() >= 0.0 {
         return None;
     }
@@ -1056,6 +1033,9 @@ pub const ANISOTROPY_F: f64 = 7.0;
 /// A solved [`QuadFit`].
 #[derive(Debug, Clone)]
 struct Fitted {
+    /// The normal matrix in the nested basis ([`nested`]), factored: the leading block of
+    /// each model's parameters is that model's.
+    chol: Chol<NF>,
     /// The model fitted: the isotropic one, or the full quadratic.
     chosen: Model,
     /// Where the isotropic model was chosen: the full quadratic through the same readings, if
@@ -1072,32 +1052,23 @@ struct Model {
     theta: [f64; NF],
     rss: f64,
     dof: f64,
-    /// The elimination of the model's normal matrix.
-    lu: Elim,
+    /// How many leading parameters of the nested basis are the model's: [`NI`] or [`NF`].
+    params: usize,
 }
 
 impl Model {
     /// The full quadratic (else the isotropic one).
     fn full(&self) -> bool {
-        self.lu.params == NF
+        self.params == NF
     }
-}
 
-/// The eliminated normal matrix M of a [`Model`]: the factor of the normal matrix in the
-/// nested basis ([`nested`]), of which the model's `params` leading parameters are its own.
-#[derive(Debug, Clone, Copy)]
-struct Elim {
-    chol: Chol<NF>,
-    params: usize,
-}
-
-impl Elim {
-    /// jᵀ M⁻¹ j for `j` in the full parameters: a parameter combination's variance over σ².
-    /// `None` if it is not finite.
-    fn quadratic_form(&self, j: [f64; NF]) -> Option<f64> {
+    /// jᵀ M⁻¹ j for `j` in the full parameters, M the model's normal matrix (the leading
+    /// block of the factored `chol`): a parameter combination's variance over σ². `None` if
+    /// it is not finite.
+    fn quadratic_form(&self, chol: &Chol<NF>, j: [f64; NF]) -> Option<f64> {
         // θ = Tᵀ θ' for the nested parameters θ', so jᵀ θ = (T j)ᵀ θ'.
         let jn = [j[0], j[1], j[2], j[3] + j[5], j[6], j[7], j[3] - j[5], j[4]];
-        self.chol.quadratic_form(jn, self.params)
+        chol.quadratic_form(jn, self.params)
     }
 }
 
@@ -1798,8 +1769,9 @@ mod tests {
             [0.2, 0.1, 0.4, 1.5],
         ];
         let b = [1.0, -2.0, 0.5, 3.0];
-        let c = Chol::factor(&a).unwrap();
-        let x = c.solve(b).unwrap();
+        let c = Chol::factor(&a);
+        assert_eq!(c.rank(), 4);
+        let x = c.backward(c.forward(b, 4), 4);
         let x_lu = solve(a, b).unwrap();
         for (p, q) in x.iter().zip(x_lu) {
             assert!((p - q).abs() < 1e-12, "{x:?} against {x_lu:?}");
@@ -1819,14 +1791,13 @@ mod tests {
             [4.0, 1.0, 4.0, 0.4],
             [0.2, 0.1, 0.4, 1.5],
         ];
-        assert!(Chol::factor(&s).is_none());
-        let lead = Chol::leading(&s);
+        let lead = Chol::factor(&s);
         assert_eq!(lead.rank(), 2);
-        assert!(lead.solve(b).is_none());
+        assert!(lead.quadratic_form(j, 4).is_none());
         assert!(lead.quadratic_form(j, 3).is_none());
         assert!((lead.quadratic_form(j, 2).unwrap() - q2).abs() < 1e-12);
         // Not positive definite.
-        assert!(Chol::factor(&[[1.0, 2.0], [2.0, 1.0]]).is_none());
+        assert_eq!(Chol::factor(&[[1.0, 2.0], [2.0, 1.0]]).rank(), 1);
     }
 
     #[test]

@@ -39,7 +39,7 @@ use super::esc::phase;
 use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
-    clamp_norm, deadband, fit_plane, trim, Formation, NoiseLevel, QuadFit, DEADBAND_M,
+    clamp_norm, deadband, fit_plane, trim, Formation, NoiseLevel, Plane, QuadFit, DEADBAND_M,
     MISFIT_RATIO, OWN,
 };
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
@@ -84,6 +84,18 @@ pub const TETHER_M: f64 = 1.0;
 
 /// How fast, m/s, a robot with no estimate moves up the team's slope ([`NmSsc::gather`]).
 pub const TEAM_ASCENT_M_S: f64 = 0.3;
+
+/// The residual sum of squares of the readings `pts` whose `keep` is set about `plane`.
+fn plane_rss(pts: &[[f64; 3]], keep: &[bool], plane: &Plane) -> f64 {
+    pts.iter()
+        .zip(keep)
+        .filter(|(_, k)| **k)
+        .map(|(p, _)| {
+            let e = p[2] - plane.at([p[0], p[1]]);
+            e * e
+        })
+        .sum()
+}
 
 /// How [`NmSsc::team_slope`] drops the F readings it does not trust.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -188,6 +200,27 @@ impl NmSsc {
         &self.fit
     }
 
+    /// This tick's readings (`pts`, `headings`, `keep` all set): the own one (reading `j` at
+    /// `pose`) first, then each fresh neighbour's, once per id.
+    fn readings(&mut self, tick: u64, pose: [f64; 3], j: f64, neighbours: &[Neighbour]) {
+        self.pts.clear();
+        self.headings.clear();
+        self.keep.clear();
+        self.dedup.clear();
+        self.pts.push([pose[0], pose[1], j]);
+        self.headings.push(pose[2]);
+        self.keep.push(true);
+        for nb in neighbours {
+            let fresh = tick.saturating_sub(nb.tick) <= SILENT_AFTER_TICKS;
+            let ok = nb.light.is_finite() && nb.pose.iter().all(|v| v.is_finite());
+            if ok && fresh && self.pts.len() < self.pts.capacity() && self.dedup.first(nb.id) {
+                self.pts.push([nb.pose[0], nb.pose[1], nb.light]);
+                self.headings.push(nb.pose[2]);
+                self.keep.push(true);
+            }
+        }
+    }
+
     /// Where a robot with no estimate (neither its own nor the team's) and not even an
     /// uncertain peak in its own fit heads, as a velocity of the control point, while it does
     /// not hear every live teammate: back to within [`TETHER_M`] of the centre of the
@@ -197,28 +230,17 @@ impl NmSsc {
     /// lies about its light and its estimate, and moves honestly). A robot that hears the whole
     /// team is left to its own dither and W-MSR: it cannot drift out of hearing, and with the
     /// climb on in `all` topology the testbed's paper-7 with robot 6 lying lost 3 of 20 runs.
-    fn gather(
-        &mut self,
-        pos: [f64; 2],
-        neighbours: &[Neighbour],
-        tick: u64,
-        dead: usize,
-    ) -> [f64; 2] {
-        self.dedup.clear();
-        let (mut sum, mut heard) = ([0.0; 2], 0usize);
-        for nb in neighbours {
-            let fresh = tick.saturating_sub(nb.tick) <= SILENT_AFTER_TICKS;
-            let p = [nb.pose[0], nb.pose[1]];
-            if fresh && p.iter().all(|v| v.is_finite()) && self.dedup.first(nb.id) {
-                sum = [sum[0] + p[0], sum[1] + p[1]];
-                heard += 1;
-            }
-        }
+    /// The neighbours heard are this tick's [`readings`](Self::readings) after the own one.
+    fn gather(&mut self, pos: [f64; 2], dead: usize) -> [f64; 2] {
+        let heard = self.pts.len() - 1;
         // A robot that hears every live teammate cannot drift out of hearing, and its
         // team's readings reach it as they are: it is left to its own dither and W-MSR.
         if heard == 0 || heard + 1 + dead >= self.robots {
             return [0.0; 2];
         }
+        let sum = self.pts[1..]
+            .iter()
+            .fold([0.0; 2], |s, p| [s[0] + p[0], s[1] + p[1]]);
         let centre = [sum[0] / heard as f64, sum[1] / heard as f64];
         let d = [centre[0] - pos[0], centre[1] - pos[1]];
         let r = d[0].hypot(d[1]);
@@ -276,13 +298,7 @@ impl NmSsc {
                         }
                         self.keep[i] = false;
                         if let Some(plane) = fit_plane(&self.pts, &self.keep) {
-                            let rss: f64 = self
-                                .pts
-                                .iter()
-                                .zip(&self.keep)
-                                .filter(|(_, k)| **k)
-                                .map(|(p, _)| (p[2] - plane.at([p[0], p[1]])).powi(2))
-                                .sum();
+                            let rss = plane_rss(&self.pts, &self.keep, &plane);
                             if best.is_none_or(|(b, _)| rss < b) {
                                 best = Some((rss, i));
                             }
@@ -295,12 +311,14 @@ impl NmSsc {
             }
         }
         let plane = fit_plane(&self.pts, &self.keep)?;
-        let (mut ss, mut rr) = (0.0, 0.0);
-        for (p, _) in self.pts.iter().zip(&self.keep).filter(|(_, k)| **k) {
-            let e = p[2] - plane.at([p[0], p[1]]);
-            ss += e * e;
-            rr += (p[0] - plane.centre[0]).powi(2) + (p[1] - plane.centre[1]).powi(2);
-        }
+        let ss = plane_rss(&self.pts, &self.keep, &plane);
+        let rr: f64 = self
+            .pts
+            .iter()
+            .zip(&self.keep)
+            .filter(|(_, k)| **k)
+            .map(|(p, _)| (p[0] - plane.centre[0]).powi(2) + (p[1] - plane.centre[1]).powi(2))
+            .sum();
         // Exactly F were dropped, so m = n − F ≥ 4 readings remain: at least one degree of
         // freedom beyond the plane's three.
         let m = n - self.f;
@@ -328,22 +346,7 @@ impl Controller for NmSsc {
         // is well beyond what sensor offsets and noise explain, the own readings were taken
         // where the field is shaped otherwise ([`QuadFit::misfit`]).
         self.noise.add(j, sense.dt_s);
-        self.pts.clear();
-        self.headings.clear();
-        self.keep.clear();
-        self.dedup.clear();
-        self.pts.push([pos[0], pos[1], j]);
-        self.headings.push(sense.pose[2]);
-        self.keep.push(true);
-        for nb in neighbours {
-            let fresh = sense.tick.saturating_sub(nb.tick) <= SILENT_AFTER_TICKS;
-            let ok = nb.light.is_finite() && nb.pose.iter().all(|v| v.is_finite());
-            if ok && fresh && self.pts.len() < self.pts.capacity() && self.dedup.first(nb.id) {
-                self.pts.push([nb.pose[0], nb.pose[1], nb.light]);
-                self.headings.push(nb.pose[2]);
-                self.keep.push(true);
-            }
-        }
+        self.readings(sense.tick, sense.pose, j, neighbours);
         let rr = self.noise.std().and_then(|sd| {
             self.fit
                 .misfit(&self.pts, &self.headings, &self.keep, sd, &mut self.scratch)
@@ -453,7 +456,7 @@ impl Controller for NmSsc {
         let mut u_coop = self.filter.spread(sense, neighbours);
         // No estimate and a field flat to the own fit: keep with the team and climb with it.
         if slot.is_none() && self.fit.candidate().is_none() {
-            let gather = self.gather(pos, neighbours, sense.tick, sense.dead.len());
+            let gather = self.gather(pos, sense.dead.len());
             u_coop = [u_coop[0] + gather[0], u_coop[1] + gather[1]];
         }
         if let Some((_, slot)) = slot {
@@ -652,39 +655,33 @@ mod tests {
             neighbour(3, [0.3, 0.0], None),
             neighbour(4, [-0.3, -0.3], None),
         ];
-        let flat = |c: &mut NmSsc, own: [f64; 2], nbs: &[Neighbour]| {
-            c.pts.clear();
-            c.keep.clear();
-            c.pts.push([own[0], own[1], 1.0]);
-            c.keep.push(true);
-            for nb in nbs {
-                c.pts.push([nb.pose[0], nb.pose[1], 1.0]);
-                c.keep.push(true);
-            }
+        // Flat readings: every light 1.0.
+        let flat = |c: &mut NmSsc, own: [f64; 2], tick: u64, nbs: &[Neighbour]| {
+            c.readings(tick, [own[0], own[1], 0.0], 1.0, nbs);
         };
         // 2 m east of the centre (0, 0): pulled back west by pull · (2 − TETHER_M).
-        flat(&mut c, [2.0, 0.0], &nbs);
-        let u = c.gather([2.0, 0.0], &nbs, 0, 0);
+        flat(&mut c, [2.0, 0.0], 0, &nbs);
+        let u = c.gather([2.0, 0.0], 0);
         let want = (c.pull * (2.0 - TETHER_M)).min(c.v_max);
         assert!((u[0] + want).abs() < 1e-9 && u[1].abs() < 1e-9, "{u:?}");
         // Within the tether: nothing.
-        flat(&mut c, [0.5, 0.0], &nbs);
-        assert_eq!(c.gather([0.5, 0.0], &nbs, 0, 0), [0.0; 2]);
+        flat(&mut c, [0.5, 0.0], 0, &nbs);
+        assert_eq!(c.gather([0.5, 0.0], 0), [0.0; 2]);
         // Hearing every live teammate (four neighbours, five dead, itself): nothing either.
-        flat(&mut c, [2.0, 0.0], &nbs);
-        assert_eq!(c.gather([2.0, 0.0], &nbs, 0, 5), [0.0; 2]);
+        flat(&mut c, [2.0, 0.0], 0, &nbs);
+        assert_eq!(c.gather([2.0, 0.0], 5), [0.0; 2]);
         // A neighbour silent too long does not count.
         let stale = [neighbour(1, [3.0, 0.0], None)];
-        flat(&mut c, [0.0, 0.0], &stale);
-        assert_eq!(c.gather([0.0, 0.0], &stale, 1000, 0), [0.0; 2]);
+        flat(&mut c, [0.0, 0.0], 1000, &stale);
+        assert_eq!(c.gather([0.0, 0.0], 0), [0.0; 2]);
         // On a team slope rising north, it climbs north at TEAM_ASCENT_M_S.
-        flat(&mut c, [0.5, 0.0], &nbs);
-        for q in c.pts.iter_mut() {
-            q[2] = 1.0 + 0.5 * q[1];
+        let mut sloped = nbs.to_vec();
+        sloped.push(neighbour(5, [0.2, -0.4], None));
+        for nb in &mut sloped {
+            nb.light = 1.0 + 0.5 * nb.pose[1];
         }
-        c.pts.push([0.2, -0.4, 1.0 - 0.2]);
-        c.keep.push(true);
-        let u = c.gather([0.5, 0.0], &nbs, 0, 0);
+        c.readings(0, [0.5, 0.0, 0.0], 1.0, &sloped);
+        let u = c.gather([0.5, 0.0], 0);
         assert!(
             u[0].abs() < 1e-6 && (u[1] - TEAM_ASCENT_M_S).abs() < 1e-6,
             "{u:?}"

@@ -115,22 +115,33 @@ pub enum BenchCmd {
     },
 }
 
+/// The one of `all` whose `name` is `s`, else an error naming `what` and every name.
+fn by_name<T: Copy>(
+    s: &str,
+    all: &[T],
+    name: fn(T) -> &'static str,
+    what: &str,
+) -> Result<T, String> {
+    all.iter().copied().find(|&t| name(t) == s).ok_or_else(|| {
+        let names: Vec<_> = all.iter().map(|&t| name(t)).collect();
+        let (last, rest) = names.split_last().map_or(("", &[][..]), |(l, r)| (*l, r));
+        format!("{s:?}: the {what} is {} or {last}", rest.join(", "))
+    })
+}
+
 fn parse_controller(s: &str) -> Result<ControllerKind, String> {
-    match s {
-        "esc" => Ok(ControllerKind::Esc),
-        "nm-ssc" => Ok(ControllerKind::NmSsc),
-        "gradient" => Ok(ControllerKind::Gradient),
-        _ => Err(format!("{s:?}: the controller is esc, nm-ssc or gradient")),
-    }
+    use ControllerKind::{Esc, Gradient, NmSsc};
+    by_name(
+        s,
+        &[Esc, NmSsc, Gradient],
+        ControllerKind::as_str,
+        "controller",
+    )
 }
 
 fn parse_topology(s: &str) -> Result<Topology, String> {
-    match s {
-        "all" => Ok(Topology::All),
-        "ring" => Ok(Topology::Ring),
-        "range" => Ok(Topology::Range),
-        _ => Err(format!("{s:?}: the topology is all, ring or range")),
-    }
+    use Topology::{All, Range, Ring};
+    by_name(s, &[All, Ring, Range], topology_name, "topology")
 }
 
 /// The scenario's name for a topology.
