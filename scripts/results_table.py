@@ -80,6 +80,10 @@ def main():
         ("wall-lamp-5", "held out, fourth set"),
         ("wide-quad-14", "held out, fourth set"),
         ("ring-lamp-6", "held out, fourth set"),
+        ("bar-lamp-6", "held out, fifth set"),
+        ("posts-gauss-9", "held out, fifth set"),
+        ("ell-quad-5", "held out, fifth set"),
+        ("drift-lamp-10", "held out, fifth set"),
     ]
     if untuned_seeds and any((base / u).exists() for u, _ in untuned):
         body += [
