@@ -93,11 +93,12 @@ def main():
             f"Seeds {untuned_seeds} of each scenario file in `scenarios/` (lockstep, release "
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
-            "written and frozen before any controller ran on them (four sets, each written "
-            "before the revision that first ran it; the fourth is this revision's). This revision's nm-ssc change came from diagnosing "
-            "the failures of narrow-gauss-6 (the previous one's from tilted-5), and its QuadFit "
-            "change (a Cholesky factorisation, for speed) moves every run by rounding, so of the "
-            "held-out sets only the fourth is clean for either controller.",
+            "written and frozen before any controller ran on them (five sets, each written "
+            "before the revision that first ran it). The fifth set was run once, at 6be96a9, on "
+            "the controllers of the fourth set's pass (unchanged since a03c791), and the other scenarios' rows "
+            "come from that pass: it is a clean held-out test of both controllers. Of the earlier "
+            "sets, the fourth's clean run was of the version before (docs/results.md, discussion), "
+            "and the rest were run by earlier versions.",
         ]
         for u, role in untuned:
             if (base / u).exists():
