@@ -84,6 +84,9 @@ def main():
         ("posts-gauss-9", "held out, fifth set"),
         ("ell-quad-5", "held out, fifth set"),
         ("drift-lamp-10", "held out, fifth set"),
+        ("gate-lamp-7", "held out, sixth set"),
+        ("slant-gauss-8", "held out, sixth set"),
+        ("dark-quad-6", "held out, sixth set"),
     ]
     if untuned_seeds and any((base / u).exists() for u, _ in untuned):
         body += [
