@@ -96,12 +96,12 @@ def main():
             f"Seeds {untuned_seeds} of each scenario file in `scenarios/` (lockstep, release "
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
-            "written and frozen before any controller ran on them (five sets, each written "
-            "before the revision that first ran it). The fifth set was run once, at 6be96a9, on "
-            "the controllers of the fourth set's pass (unchanged since a03c791), and the other scenarios' rows "
-            "come from that pass: it is a clean held-out test of both controllers. Of the earlier "
-            "sets, the fourth's clean run was of the version before (docs/results.md, discussion), "
-            "and the rest were run by earlier versions.",
+            "written and frozen before any controller ran on them (six sets, each written "
+            "before the revision that first ran it). The fifth set ran once cleanly, at 6be96a9, "
+            "on the controllers of the fourth set's pass; this revision's change to the safety "
+            "filter (an obstacle barrier on the body centre; kept detour sides for nm-ssc) was "
+            "developed on the fourth and fifth sets, so of the held-out sets only the sixth is "
+            "clean for this revision (docs/results.md, discussion, has the fifth set's clean run).",
         ]
         for u, role in untuned:
             if (base / u).exists():

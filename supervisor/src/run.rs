@@ -850,6 +850,13 @@ impl Session<'_> {
                 continue;
             };
             let how = children::describe(status);
+            if self.kids[idx].role == Role::World && !(self.finished_event && self.final_truth) {
+                // The world publishes its last truth frame and its `finished` event and then
+                // exits: both may have come after this loop's drain, so read them before
+                // calling the exit a failure (one run in about 3,000 of a results pass did).
+                self.drain_events();
+                self.drain_truth();
+            }
             match self.kids[idx].role {
                 Role::World if !(self.finished_event && self.final_truth) => {
                     let injected = self

@@ -152,7 +152,7 @@ impl NmSsc {
     /// An nm-ssc controller with the resolved tunables of `p`.
     pub fn new(p: &Params) -> Self {
         let t = p.cfg.tunables();
-        let filter = SafetyFilter::new(p);
+        let filter = SafetyFilter::new(p).with_kept_sides(true);
         Self {
             robots: p.robots as usize,
             omega0: p.cfg.omega0,

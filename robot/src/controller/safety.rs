@@ -66,6 +66,10 @@ const REVERSE_MIN_MPS: f64 = 0.2;
 /// obstacle is turned along it ([`SafetyFilter::filter`]).
 pub const DETOUR_RANGE_M: f64 = 0.15;
 
+/// A robot keeps the side it slides round a map obstacle to until it is this far (metres)
+/// beyond that obstacle's margin ([`SafetyFilter::filter`]).
+pub const DETOUR_RELEASE_M: f64 = 2.0 * DETOUR_RANGE_M;
+
 /// The speed (m/s, along the constraint's normal) at which a broken barrier is restored; below
 /// ℓ·ω_max, so that the robot can restore it sideways too.
 pub const RECOVERY_MPS: f64 = 0.02;
@@ -284,6 +288,11 @@ pub struct SafetyFilter {
     cons: Vec<HalfPlane>,
     reversing: bool,
     dir: f64,
+    /// Keep the side of a detour round a map obstacle ([`SafetyFilter::with_kept_sides`]).
+    keep_sides: bool,
+    /// Per map obstacle, the side (±1, 0 for none yet) the robot slides round it to, kept
+    /// while the robot stays near it ([`DETOUR_RELEASE_M`]).
+    sides: Vec<f64>,
 }
 
 impl SafetyFilter {
@@ -302,13 +311,15 @@ impl SafetyFilter {
             // a robot gives another robot, but never less than the body radius.
             clearance: p.radius_m.max(0.5 * d_s),
             obstacles: p.obstacles.clone(),
-            // Two per robot heard or sensed (look-ahead point and body centre), one per dead
-            // robot and obstacle, four limits.
+            // Two per robot heard or sensed, dead robot and obstacle (look-ahead point and body
+            // centre), four limits.
             cons: Vec::with_capacity(
-                2 * (MAX_ROBOTS + MAX_SENSED) + MAX_DEAD_OBSTACLES + p.obstacles.len() + 4,
+                2 * (MAX_ROBOTS + MAX_SENSED + MAX_DEAD_OBSTACLES + p.obstacles.len()) + 4,
             ),
             reversing: false,
             dir: 1.0,
+            keep_sides: false,
+            sides: vec![0.0; p.obstacles.len()],
         }
     }
 
@@ -359,6 +370,15 @@ impl SafetyFilter {
     /// nominal points less than about 80° off the heading.
     pub fn with_reversing(mut self, on: bool) -> Self {
         self.reversing = on;
+        self
+    }
+
+    /// Whether a detour round a map obstacle keeps the side it first took while the robot is
+    /// near that obstacle alone ([`SafetyFilter::filter`]). nm-ssc's filter does: its dithered
+    /// nominal swings from one side of the obstacle to the other and would pace along a long
+    /// wall. gradient's does not: with kept sides it lost runs among posts (docs/results.md).
+    pub fn with_kept_sides(mut self, on: bool) -> Self {
+        self.keep_sides = on;
         self
     }
 
@@ -557,12 +577,12 @@ impl SafetyFilter {
                 center: [d[0], d[1]],
                 radius_m: d[2].max(0.0),
             };
-            self.push_obstacle(&o, q, e, n);
+            self.push_obstacle(&o, q, [pose[0], pose[1]], e, n);
         }
         // The map.
         for k in 0..self.obstacles.len() {
             let o = self.obstacles[k].clone();
-            self.push_obstacle(&o, q, e, n);
+            self.push_obstacle(&o, q, [pose[0], pose[1]], e, n);
         }
         let u_nom = self.detour(sense, q, u_nom);
         let sol = solve_qp(u_nom, &self.cons);
@@ -582,38 +602,81 @@ impl SafetyFilter {
     /// obstacle; a robot whose goal lies straight behind one is left with nothing and stalls
     /// against it. Near an obstacle the inward part is therefore also added along the
     /// obstacle's surface, to the side the nominal already leans to (counter-clockwise when
-    /// it does not lean), so the robot slides round it.
-    fn detour(&self, sense: &Sense<'_>, q: [f64; 2], u_nom: [f64; 2]) -> [f64; 2] {
+    /// it does not lean), so the robot slides round it. A filter built
+    /// [`with_kept_sides`](Self::with_kept_sides) keeps, round a map obstacle, the side it
+    /// first chose until the robot is [`DETOUR_RELEASE_M`] beyond the margin, and while within
+    /// [`DETOUR_RANGE_M`] drops any lean of the nominal the other way: a goal straight behind a
+    /// long wall would otherwise turn the robot back each time it passes the goal's bearing,
+    /// and it would pace along the wall instead of going round its end. Near two map obstacles
+    /// at once (a corner between them) it turns as it would without kept sides.
+    fn detour(&mut self, sense: &Sense<'_>, q: [f64; 2], u_nom: [f64; 2]) -> [f64; 2] {
         let mut u = u_nom;
         let speed = u_nom[0].hypot(u_nom[1]);
-        let mut turn = |o: &Obstacle| {
+        let (clearance, ell, keep) = (self.clearance, self.ell, self.keep_sides);
+        let mut turn = |o: &Obstacle, kept: Option<&mut f64>| {
             let (d, n) = obstacle_distance(o, q);
+            let gap = d - clearance - ell;
             let into = -dot(n, u_nom);
-            if d - self.clearance - self.ell < DETOUR_RANGE_M && into > 0.0 {
-                let t = [-n[1], n[0]];
-                let side = if dot(t, u_nom) < -0.2 * speed {
-                    -1.0
-                } else {
-                    1.0
-                };
-                u = [u[0] + side * into * t[0], u[1] + side * into * t[1]];
+            let t = [-n[1], n[0]];
+            let lean = dot(t, u_nom);
+            let chosen = if lean < -0.2 * speed { -1.0 } else { 1.0 };
+            let Some(kept) = kept else {
+                if gap < DETOUR_RANGE_M && into > 0.0 {
+                    u = [u[0] + chosen * into * t[0], u[1] + chosen * into * t[1]];
+                }
+                return;
+            };
+            if gap >= DETOUR_RELEASE_M {
+                *kept = 0.0;
+            }
+            if gap >= DETOUR_RANGE_M {
+                return;
+            }
+            if into > 0.0 && *kept == 0.0 {
+                *kept = chosen;
+            }
+            if *kept != 0.0 {
+                let side = *kept;
+                // Drop the part of the nominal that leans against the side kept, whether or
+                // not it points into the obstacle this tick.
+                let against = (side * lean).min(0.0) * side;
+                let slide = side * into.max(0.0) - against;
+                u = [u[0] + slide * t[0], u[1] + slide * t[1]];
             }
         };
-        for o in &self.obstacles {
-            turn(o);
+        // Where two map obstacles are near at once (a corner between them), a side kept for
+        // one can lead into the other: there the robot turns as it would without kept sides.
+        let near = if keep {
+            self.obstacles
+                .iter()
+                .filter(|o| obstacle_distance(o, q).0 - clearance - ell < DETOUR_RANGE_M)
+                .count()
+        } else {
+            0
+        };
+        for (o, kept) in self.obstacles.iter().zip(self.sides.iter_mut()) {
+            if near >= 2 || !keep {
+                *kept = 0.0;
+                turn(o, None);
+            } else {
+                turn(o, Some(kept));
+            }
         }
         for d in sense.dead {
             if d.iter().all(|v| v.is_finite()) {
-                turn(&Obstacle::Circle {
-                    center: [d[0], d[1]],
-                    radius_m: d[2].max(0.0),
-                });
+                turn(
+                    &Obstacle::Circle {
+                        center: [d[0], d[1]],
+                        radius_m: d[2].max(0.0),
+                    },
+                    None,
+                );
             }
         }
         u
     }
 
-    fn push_obstacle(&mut self, o: &Obstacle, q: [f64; 2], e: [f64; 2], n: [f64; 2]) {
+    fn push_obstacle(&mut self, o: &Obstacle, q: [f64; 2], p: [f64; 2], e: [f64; 2], n: [f64; 2]) {
         // h = d(q) − (clearance + ℓ) ≥ 0 keeps the centre `clearance` off the surface; ḣ is the
         // outward normal times u.
         let (d, normal) = obstacle_distance(o, q);
@@ -621,6 +684,28 @@ impl SafetyFilter {
         self.push(
             HalfPlane {
                 a: normal,
+                b: -self.gamma * h,
+            },
+            e,
+            n,
+        );
+        self.push_obstacle_centre(o, p, e, n);
+    }
+
+    /// The obstacle's barrier on the body centre p, for the part of the command that moves
+    /// the centre (v along the heading), as [`push_centre`](Self::push_centre) for a pair:
+    /// h = d(p) − clearance ≥ 0, ḣ = (normal·e) v = ((normal·e) e)·u. The look-ahead point's
+    /// barrier alone can be met by turning while v creeps the body in.
+    fn push_obstacle_centre(&mut self, o: &Obstacle, p: [f64; 2], e: [f64; 2], n: [f64; 2]) {
+        let (d, normal) = obstacle_distance(o, p);
+        let along = dot(normal, e);
+        if along == 0.0 {
+            return;
+        }
+        let h = d - self.clearance;
+        self.push(
+            HalfPlane {
+                a: [along * e[0], along * e[1]],
                 b: -self.gamma * h,
             },
             e,
@@ -887,6 +972,70 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A reversing robot by a wall, driven by a nominal that swings at random but leans into
+    /// the wall: its body never reaches the wall, however its driving direction flips.
+    #[test]
+    fn a_swinging_reversing_robot_never_creeps_into_a_wall() {
+        let wall = Obstacle::Rect {
+            min: [0.2, -3.0],
+            max: [0.35, 3.0],
+        };
+        for (start, lean) in [(std::f64::consts::PI, 1.0), (0.0, 1.0), (1.9, 0.6)] {
+            let p = params(vec![wall.clone()]);
+            let mut f = SafetyFilter::new(&p).with_reversing(true);
+            let mut pose = [0.05, 0.0, start];
+            let mut seed = 7u64;
+            let mut worst = f64::INFINITY;
+            for k in 0..20_000 {
+                let a = 2.0 * std::f64::consts::PI * lcg(&mut seed);
+                let s = 0.5 * lcg(&mut seed);
+                let u_nom = [s * a.cos() + lean * 0.3, s * a.sin()];
+                let out = f.filter(&sense(k, pose, &[]), &[], u_nom);
+                pose = advance(pose, out.v, out.omega, 0.01);
+                pose[1] = pose[1].clamp(-2.0, 2.0);
+                worst = worst.min(wall.signed_distance([pose[0], pose[1]]));
+            }
+            assert!(
+                worst > 0.05,
+                "start {start}: the body came within {worst} m"
+            );
+        }
+    }
+
+    /// A goal straight behind a long wall and a nominal that swings from one side of it to
+    /// the other (as a dither does): with kept sides the robot goes round the wall's end.
+    #[test]
+    fn a_kept_side_takes_a_swinging_robot_round_a_long_wall() {
+        let wall = Obstacle::Rect {
+            min: [0.2, -1.0],
+            max: [0.35, 1.0],
+        };
+        let goal = [1.2, 0.0];
+        let p = params(vec![wall.clone()]);
+        let mut f = SafetyFilter::new(&p).with_kept_sides(true);
+        let mut pose = [-0.5, 0.0, 0.0];
+        let mut reached = None;
+        for k in 0..6_000u64 {
+            let q = f.point(pose);
+            let to = [goal[0] - q[0], goal[1] - q[1]];
+            let n = to[0].hypot(to[1]).max(1e-9);
+            // Towards the goal, plus a sideways swing that changes sign every 0.4 s.
+            let swing = if (k / 40) % 2 == 0 { 0.4 } else { -0.4 };
+            let u_nom = [
+                0.5 * to[0] / n - swing * to[1] / n,
+                0.5 * to[1] / n + swing * to[0] / n,
+            ];
+            let out = f.filter(&sense(k, pose, &[]), &[], u_nom);
+            pose = advance(pose, out.v, out.omega, 0.01);
+            assert!(wall.signed_distance([pose[0], pose[1]]) > 0.05, "{pose:?}");
+            if (pose[0] - goal[0]).hypot(pose[1] - goal[1]) < 0.1 {
+                reached = Some(k);
+                break;
+            }
+        }
+        assert!(reached.is_some(), "still at {pose:?}");
     }
 
     #[test]
