@@ -189,6 +189,18 @@ fn cmd_sweep(a: SweepArgs) -> ExitCode {
     if let Err(code) = load(&a.scenario, &a.set, &flags) {
         return code;
     }
+    // The start poses are drawn from the seed, so a start box too small for the team fails
+    // for some seeds only: check every seed's too (sweeps too long for that are refused
+    // below anyway).
+    if a.seeds.last.saturating_sub(a.seeds.first) < 100_000 {
+        for seed in a.seeds.first..=a.seeds.last {
+            let flags = flag_overrides(Some(seed), a.robots, &a.mode, a.duration, &a.controller);
+            if let Err(code) = load(&a.scenario, &a.set, &flags) {
+                eprintln!("error: that is with --seed {seed}, one of the sweep's seeds; no run was started");
+                return code;
+            }
+        }
+    }
     let mut run_args = Vec::new();
     let mut pass = |flag: &str, v: Option<String>| {
         if let Some(v) = v {

@@ -285,6 +285,44 @@ fn a_robot_turning_back_and_forth_does_not_creep_into_a_robot_it_only_senses() {
     assert!(closest > 0.14, "closest pair {closest} m");
 }
 
+/// A start box too small for the team fails for some seeds only (the starts are drawn from the
+/// seed): a sweep checks every seed's before it starts any run, and refuses with exit 2.
+#[test]
+fn a_sweep_refuses_a_start_box_that_fails_for_one_of_its_seeds_before_any_run() {
+    let base = out_dir(&run_id());
+    std::fs::create_dir_all(&base).unwrap();
+    let file = base.join("small-box.toml");
+    // Five robots 0.3 m apart in a 0.6 m square: seed 5 cannot place them, seeds 1-4 can.
+    std::fs::write(
+        &file,
+        "name = \"small-box\"\nseed = 1\n[robots]\ncount = 5\ninit_box = [[-1.5, -0.9], [0.6, 1.2]]\n",
+    )
+    .unwrap();
+    let check = run_fleet(&["check", file.to_str().unwrap()]);
+    assert!(
+        check.status.success(),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    let out = base.join("sweep");
+    let r = run_fleet(&[
+        "sweep",
+        file.to_str().unwrap(),
+        "--seeds",
+        "1..6",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("robots.init_box") && err.contains("--seed 5"),
+        "{err}"
+    );
+    assert!(!out.join("runs").exists(), "a run was started");
+}
+
 #[test]
 fn a_sweep_runs_every_seed_and_leaves_out_what_it_is_told_to() {
     let base = out_dir(&run_id());
