@@ -124,6 +124,16 @@ fn report(errors: &[ScenarioError]) -> ExitCode {
 /// Loads, overrides and checks a scenario; prints every problem and gives exit code 2.
 fn load(arg: &str, sets: &[String], flags: &[Override]) -> Result<Scenario, ExitCode> {
     let (file, text) = scenario_file::read(arg).map_err(|e| report(&[e]))?;
+    parse(&file, &text, sets, flags)
+}
+
+/// [`load`] of a scenario file already read.
+fn parse(
+    file: &str,
+    text: &str,
+    sets: &[String],
+    flags: &[Override],
+) -> Result<Scenario, ExitCode> {
     let mut overrides = flags.to_vec();
     for s in sets {
         match Override::parse(s) {
@@ -134,7 +144,7 @@ fn load(arg: &str, sets: &[String], flags: &[Override]) -> Result<Scenario, Exit
             }
         }
     }
-    scenario_file::parse(&file, &text, &overrides).map_err(|e| report(&e))
+    scenario_file::parse(file, text, &overrides).map_err(|e| report(&e))
 }
 
 /// The overrides that dedicated flags stand for.
@@ -185,8 +195,12 @@ fn flag_overrides(
 
 fn cmd_sweep(a: SweepArgs) -> ExitCode {
     let flags = flag_overrides(None, a.robots, &a.mode, a.duration, &a.controller);
-    // Check once here, so that bad input is refused before any run starts.
-    if let Err(code) = load(&a.scenario, &a.set, &flags) {
+    // Check here, so that bad input is refused before any run starts.
+    let (file, text) = match scenario_file::read(&a.scenario) {
+        Ok(read) => read,
+        Err(e) => return report(&[e]),
+    };
+    if let Err(code) = parse(&file, &text, &a.set, &flags) {
         return code;
     }
     // The start poses are drawn from the seed, so a start box too small for the team fails
@@ -195,7 +209,7 @@ fn cmd_sweep(a: SweepArgs) -> ExitCode {
     if a.seeds.last.saturating_sub(a.seeds.first) < 100_000 {
         for seed in a.seeds.first..=a.seeds.last {
             let flags = flag_overrides(Some(seed), a.robots, &a.mode, a.duration, &a.controller);
-            if let Err(code) = load(&a.scenario, &a.set, &flags) {
+            if let Err(code) = parse(&file, &text, &a.set, &flags) {
                 eprintln!("error: that is with --seed {seed}, one of the sweep's seeds; no run was started");
                 return code;
             }

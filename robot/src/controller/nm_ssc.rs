@@ -233,8 +233,6 @@ impl NmSsc {
     /// The neighbours heard are this tick's [`readings`](Self::readings) after the own one.
     fn gather(&mut self, pos: [f64; 2], dead: usize) -> [f64; 2] {
         let heard = self.pts.len() - 1;
-        // A robot that hears every live teammate cannot drift out of hearing, and its
-        // team's readings reach it as they are: it is left to its own dither and W-MSR.
         if heard == 0 || heard + 1 + dead >= self.robots {
             return [0.0; 2];
         }

@@ -293,6 +293,9 @@ pub struct SafetyFilter {
     /// Per map obstacle, the side (±1, 0 for none yet) the robot slides round it to, kept
     /// while the robot stays near it ([`DETOUR_RELEASE_M`]).
     sides: Vec<f64>,
+    /// This tick's distance and outward normal of each map obstacle at the control point,
+    /// from its barrier, for the detour.
+    at_q: Vec<(f64, [f64; 2])>,
 }
 
 impl SafetyFilter {
@@ -320,6 +323,7 @@ impl SafetyFilter {
             dir: 1.0,
             keep_sides: false,
             sides: vec![0.0; p.obstacles.len()],
+            at_q: Vec::with_capacity(p.obstacles.len()),
         }
     }
 
@@ -577,12 +581,14 @@ impl SafetyFilter {
                 center: [d[0], d[1]],
                 radius_m: d[2].max(0.0),
             };
-            self.push_obstacle(&o, q, [pose[0], pose[1]], e, n);
+            let _ = self.push_obstacle(&o, q, [pose[0], pose[1]], e, n);
         }
         // The map.
+        self.at_q.clear();
         for k in 0..self.obstacles.len() {
             let o = self.obstacles[k].clone();
-            self.push_obstacle(&o, q, [pose[0], pose[1]], e, n);
+            let at = self.push_obstacle(&o, q, [pose[0], pose[1]], e, n);
+            self.at_q.push(at);
         }
         let u_nom = self.detour(sense, q, u_nom);
         let sol = solve_qp(u_nom, &self.cons);
@@ -613,8 +619,7 @@ impl SafetyFilter {
         let mut u = u_nom;
         let speed = u_nom[0].hypot(u_nom[1]);
         let (clearance, ell, keep) = (self.clearance, self.ell, self.keep_sides);
-        let mut turn = |o: &Obstacle, kept: Option<&mut f64>| {
-            let (d, n) = obstacle_distance(o, q);
+        let mut turn = |(d, n): (f64, [f64; 2]), kept: Option<&mut f64>| {
             let gap = d - clearance - ell;
             let into = -dot(n, u_nom);
             let t = [-n[1], n[0]];
@@ -647,36 +652,43 @@ impl SafetyFilter {
         // Where two map obstacles are near at once (a corner between them), a side kept for
         // one can lead into the other: there the robot turns as it would without kept sides.
         let near = if keep {
-            self.obstacles
+            self.at_q
                 .iter()
-                .filter(|o| obstacle_distance(o, q).0 - clearance - ell < DETOUR_RANGE_M)
+                .filter(|(d, _)| d - clearance - ell < DETOUR_RANGE_M)
                 .count()
         } else {
             0
         };
-        for (o, kept) in self.obstacles.iter().zip(self.sides.iter_mut()) {
+        for (&at, kept) in self.at_q.iter().zip(self.sides.iter_mut()) {
             if near >= 2 || !keep {
                 *kept = 0.0;
-                turn(o, None);
+                turn(at, None);
             } else {
-                turn(o, Some(kept));
+                turn(at, Some(kept));
             }
         }
         for d in sense.dead {
             if d.iter().all(|v| v.is_finite()) {
-                turn(
-                    &Obstacle::Circle {
-                        center: [d[0], d[1]],
-                        radius_m: d[2].max(0.0),
-                    },
-                    None,
-                );
+                let o = Obstacle::Circle {
+                    center: [d[0], d[1]],
+                    radius_m: d[2].max(0.0),
+                };
+                turn(obstacle_distance(&o, q), None);
             }
         }
         u
     }
 
-    fn push_obstacle(&mut self, o: &Obstacle, q: [f64; 2], p: [f64; 2], e: [f64; 2], n: [f64; 2]) {
+    /// The obstacle's barriers on the control point `q` and the centre `p`; returns its
+    /// distance and outward normal at `q`.
+    fn push_obstacle(
+        &mut self,
+        o: &Obstacle,
+        q: [f64; 2],
+        p: [f64; 2],
+        e: [f64; 2],
+        n: [f64; 2],
+    ) -> (f64, [f64; 2]) {
         // h = d(q) − (clearance + ℓ) ≥ 0 keeps the centre `clearance` off the surface; ḣ is the
         // outward normal times u.
         let (d, normal) = obstacle_distance(o, q);
@@ -690,6 +702,7 @@ impl SafetyFilter {
             n,
         );
         self.push_obstacle_centre(o, p, e, n);
+        (d, normal)
     }
 
     /// The obstacle's barrier on the body centre p, for the part of the command that moves
