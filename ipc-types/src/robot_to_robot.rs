@@ -7,6 +7,11 @@ use crate::{check, latency, Rejection, LIGHT_LIMIT, POSITION_LIMIT_M, RATE_LIMIT
 
 /// Flag: `estimate` holds a source estimate.
 pub const BEACON_HAS_ESTIMATE: u32 = 1;
+/// Flag: a setup probe, not a reading. Lockstep across hosts: before tick 0 every robot
+/// publishes one every few milliseconds, and a robot says it is ready only once a probe of
+/// each neighbour on another host has reached it, so that it knows their beacons from tick 0 on
+/// cross the tunnel to it. Receivers never hand a probe to a controller or a record.
+pub const BEACON_SETUP: u32 = 2;
 
 /// What robot i tells its neighbours at one tick.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -31,7 +36,7 @@ pub struct Beacon {
     pub light: f64,
     /// The sender's source estimate [x, y], valid with [`BEACON_HAS_ESTIMATE`].
     pub estimate: [f64; 2],
-    /// [`BEACON_HAS_ESTIMATE`].
+    /// [`BEACON_HAS_ESTIMATE`], [`BEACON_SETUP`].
     pub flags: u32,
     /// The neighbour whose beacon this one echoes ([`NO_ECHO`]: none): the cross-host latency
     /// probe. That neighbour computes the round trip on its own clock as
@@ -106,6 +111,10 @@ pub struct LatencyStats {
     pub cross_max_ns: u64,
     /// Counts per bucket of the cross-host samples.
     pub cross_hist: [u64; latency::BUCKETS],
+    /// Lockstep across hosts: ticks at which this robot stopped waiting for a neighbour's
+    /// cross-host beacon (after the wait's bound) and ran its controller without it. Such a
+    /// tick may differ from the same run on one host.
+    pub cross_late_ticks: u64,
 }
 
 impl LatencyStats {
@@ -121,6 +130,7 @@ impl LatencyStats {
             cross_received: 0,
             cross_max_ns: 0,
             cross_hist: [0; latency::BUCKETS],
+            cross_late_ticks: 0,
         }
     }
 

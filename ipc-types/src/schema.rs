@@ -127,7 +127,8 @@ pub fn payloads() -> Vec<PayloadLayout> {
             hist,
             cross_received,
             cross_max_ns,
-            cross_hist
+            cross_hist,
+            cross_late_ticks
         }),
         layout!(LinkStat {
             from,

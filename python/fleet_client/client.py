@@ -121,6 +121,7 @@ class Fleet:
         self._has_estimate = schema.flag("TRUTH_HAS_ESTIMATE", 2)
         self._final = schema.flag("TRUTH_FINAL", 1)
         self._beacon_estimate = schema.flag("BEACON_HAS_ESTIMATE", 1)
+        self._beacon_setup = schema.flag("BEACON_SETUP", 2)
         self._node = (
             iox2.NodeBuilder.new()
             .name(iox2.NodeName.new(f"fleet/{run_id}/client/python-{os.getpid()}"))
@@ -263,6 +264,10 @@ class Fleet:
                     or not all(math.isfinite(v) for v in vals)
                 ):
                     self.rejected += 1
+                    continue
+                if b.flags & self._beacon_setup:
+                    # A setup probe across hosts, not a reading.
+                    del sample
                     continue
                 out.append(
                     BeaconMsg(

@@ -20,7 +20,7 @@ use ipc_types::bits::{self, RobotBits};
 use ipc_types::clock::monotonic_ns;
 use ipc_types::ids::{RobotId, RunId};
 use ipc_types::robot_to_robot::{
-    Beacon, LatencyStats, LinkStat, LinkStatsHeader, BEACON_HAS_ESTIMATE, NO_ECHO,
+    Beacon, LatencyStats, LinkStat, LinkStatsHeader, BEACON_HAS_ESTIMATE, BEACON_SETUP, NO_ECHO,
 };
 use ipc_types::robot_to_world::{Command, CMD_HAS_ESTIMATE, CMD_HELLO, CMD_READY};
 use ipc_types::scenario::{Mode, Scenario};
@@ -37,6 +37,9 @@ use crate::inbox::Inbox;
 pub const UNSUBSCRIBE_AFTER_TICKS: u64 = 200;
 /// Lockstep across hosts: how often a robot looks for the cross-host beacons it waits for.
 const CROSS_HOST_LOOK_EVERY: Duration = Duration::from_micros(200);
+/// Lockstep across hosts, before tick 0: how often a robot publishes its setup probe
+/// ([`BEACON_SETUP`]) and looks for its cross-host neighbours'.
+const PROBE_EVERY: Duration = Duration::from_millis(2);
 /// Ticks between latency reports to the supervisor.
 const STATS_EVERY: u64 = 100;
 
@@ -62,6 +65,9 @@ struct Link {
     since_tick: u64,
     /// The tick of the newest beacon received from the neighbour.
     newest: Option<u64>,
+    /// A setup probe of the neighbour reached this subscription before tick 0: its beacons
+    /// from tick 0 on reach it too (see [`Shell::probe_step`]).
+    live: bool,
 }
 
 struct Shell {
@@ -99,12 +105,20 @@ struct Shell {
     cross: Vec<bool>,
     /// Whether any robot runs on another host.
     any_cross: bool,
+    /// This robot runs on another host than the world (`[[hosts]]`), under `fleet agent`.
+    remote: bool,
     /// Per cross-host neighbour: the newest beacon not yet echoed, (its stamp, receipt here).
     echo_due: Vec<Option<(u64, u64)>>,
     /// Round-robin position of the next echo.
     echo_next: usize,
     /// Lockstep: the longest wait for cross-host beacons before a tick goes on without them.
     cross_wait: Duration,
+    /// Lockstep across hosts: between the setup frame and tick 0, this robot publishes setup
+    /// probes; until `ready_at` it waits for its cross-host neighbours' before it says ready.
+    probing: bool,
+    /// When the robot says ready even if a probe is missing (a neighbour that never started).
+    ready_at: Option<Instant>,
+    last_probe: Option<Instant>,
 }
 
 /// A seam for test fixtures that fake a misbehaving robot (one that hangs or crashes at a
@@ -145,12 +159,18 @@ pub fn run_with(args: &Args, hooks: &mut dyn Hooks) -> Result<()> {
             &shell.sense_wake,
             spin,
             || shell.sense_sub.has_samples().unwrap_or(false),
-            Duration::from_millis(100),
+            if shell.probing {
+                PROBE_EVERY
+            } else {
+                Duration::from_millis(100)
+            },
         );
         if lifecycle::termination_requested() || lifecycle::parent_pid() != parent {
             break;
         }
-        match shell.handle_frames(hooks)? {
+        let flow = shell.handle_frames(hooks)?;
+        shell.probe_step();
+        match flow {
             Flow::Stop => break,
             Flow::Handled => last_frame = Instant::now(),
             Flow::Idle => {
@@ -288,12 +308,16 @@ impl Shell {
             set_up: false,
             frames: 0,
             any_cross: cross.iter().any(|&c| c),
+            remote: host.is_some(),
             cross,
             echo_due: vec![None; robots],
             echo_next: 0,
             cross_wait: Duration::from_secs_f64(
                 (scenario.supervisor.lockstep_timeout_s / 4.0).clamp(0.05, 2.0),
             ),
+            probing: false,
+            ready_at: None,
+            last_probe: None,
         })
     }
 
@@ -317,7 +341,19 @@ impl Shell {
                 self.refresh_subscriptions(&frame.near, frame.tick);
                 self.subscribe_new(&frame.near, frame.tick);
                 self.set_up = true;
-                self.send_cmd(frame.tick, 0.0, 0.0, None, CMD_READY);
+                if self.mode == Mode::Lockstep
+                    && self.any_cross
+                    && self.incarnation == 0
+                    && self.last_tick.is_none()
+                {
+                    // Ready once the probes have crossed (`probe_step`). A restarted robot
+                    // joins a running clock and is ready at once, as on one host.
+                    self.probing = true;
+                    self.ready_at = Some(Instant::now() + self.cross_wait);
+                    self.probe_step();
+                } else {
+                    self.send_cmd(frame.tick, 0.0, 0.0, None, CMD_READY);
+                }
                 flow = Flow::Handled;
                 continue;
             }
@@ -335,6 +371,7 @@ impl Shell {
     fn tick(&mut self, frame: &SenseFrame) {
         let k = frame.tick;
         self.last_tick = Some(k);
+        self.probing = false;
         self.inbox.set_links(k, &frame.links_in);
         self.refresh_subscriptions(&frame.near, k);
         self.drain_beacons();
@@ -493,6 +530,7 @@ impl Shell {
             last_near_tick: tick,
             since_tick: tick,
             newest: None,
+            live: false,
         })
     }
 
@@ -511,7 +549,7 @@ impl Shell {
                 s.cross[j]
                     && bits::get(&frame.answered, j)
                     && s.links[j].as_ref().is_some_and(|l| {
-                        k >= l.since_tick + 3 && l.newest.is_none_or(|t| t < k - 1)
+                        (l.live || k >= l.since_tick + 3) && l.newest.is_none_or(|t| t < k - 1)
                     })
             })
         };
@@ -526,6 +564,44 @@ impl Shell {
             // 250 Hz kernel a 0.2 ms wait took 8 ms.
             std::thread::sleep(CROSS_HOST_LOOK_EVERY);
             self.drain_beacons();
+        }
+        if missing(self) {
+            self.stats.cross_late_ticks += 1;
+        }
+    }
+
+    /// Lockstep across hosts, from the setup frame until tick 0. A subscription to a robot on
+    /// another host is made at setup, but the tunnels relay its service on their own time, so
+    /// beacons of the first ticks could miss it, or arrive after the command that lets the
+    /// world go on, and the first ticks would depend on timing. So every robot publishes a
+    /// probe every [`PROBE_EVERY`] until tick 0, and says ready only once a probe of each
+    /// cross-host neighbour it subscribed to has reached it (then those links are `live`, and
+    /// [`Shell::await_cross_host_beacons`] waits for their beacons from tick 1 on), or after
+    /// `cross_wait` (a neighbour that never started: its link waits from `since_tick + 3`).
+    fn probe_step(&mut self) {
+        if !self.probing {
+            return;
+        }
+        if self.last_probe.is_none_or(|t| t.elapsed() >= PROBE_EVERY) {
+            if let Ok(sample) = self.beacon_pub.loan_uninit() {
+                let _ = sample
+                    .write_payload(Beacon {
+                        flags: BEACON_SETUP,
+                        stamp_ns: monotonic_ns(),
+                        ..Beacon::zeroed(self.me)
+                    })
+                    .send();
+            }
+            self.last_probe = Some(Instant::now());
+        }
+        self.drain_beacons();
+        if let Some(at) = self.ready_at {
+            let live = (0..self.links.len())
+                .all(|j| !self.cross[j] || self.links[j].as_ref().is_none_or(|l| l.live));
+            if live || Instant::now() >= at {
+                self.ready_at = None;
+                self.send_cmd(0, 0.0, 0.0, None, CMD_READY);
+            }
         }
     }
 
@@ -560,6 +636,11 @@ impl Shell {
                 let now = monotonic_ns();
                 if b.validate(j as u32).is_err() || (!self.cross[j] && b.stamp_ns > now) {
                     self.rejected += 1;
+                    continue;
+                }
+                if b.flags & BEACON_SETUP != 0 {
+                    // Before tick 0 it says the relay is up; after, it is a late leftover.
+                    link.live |= self.last_tick.is_none();
                     continue;
                 }
                 link.newest = Some(link.newest.map_or(b.tick, |t| t.max(b.tick)));
@@ -605,7 +686,17 @@ impl Shell {
     }
 
     /// Whether the world's iceoryx2 node is alive (checked only after a long silence).
+    ///
+    /// On another host than the world's the answer is always yes: node liveness does not
+    /// cross the tunnel, so the world's node is never in this host's list (a robot there that
+    /// waited long for its setup frame, the tunnels still finding the services, took the
+    /// world for gone and left the run before tick 0). There the robot's parent, `fleet
+    /// agent`, watches the run through the supervisor's heartbeats and ends its robots when
+    /// they stop; the parent check in [`run_with`] ends the robot if the agent goes.
     fn world_alive(&self) -> bool {
+        if self.remote {
+            return true;
+        }
         let name = services::world_node_name(&self.run);
         let mut alive = false;
         let _ = Node::<Ipc>::list(self.node.config(), |state| {

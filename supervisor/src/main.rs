@@ -542,6 +542,7 @@ fn print_schema(json: bool) {
                 "TRUTH_HAS_ESTIMATE": ipc_types::world_to_supervisor::TRUTH_HAS_ESTIMATE,
                 "TRUTH_FINAL": ipc_types::world_to_supervisor::TRUTH_FINAL,
                 "BEACON_HAS_ESTIMATE": ipc_types::robot_to_robot::BEACON_HAS_ESTIMATE,
+                "BEACON_SETUP": ipc_types::robot_to_robot::BEACON_SETUP,
             },
         });
         println!(

@@ -391,10 +391,12 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
     let outcome = s.metrics.outcome();
     let mut lat = Latency::new();
     let mut cross = Latency::new();
+    let mut cross_late_ticks = 0;
     for reports in &s.stats {
         for r in reports {
             lat.merge(&r.hist, r.max_ns);
             cross.merge(&r.cross_hist, r.cross_max_ns);
+            cross_late_ticks += r.cross_late_ticks;
         }
     }
     let host_records: Vec<summary::HostRecord> = s
@@ -436,6 +438,7 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
         tick_timing: s.tick_timing.as_ref(),
         links: &links,
         cross_latency: (!host_records.is_empty()).then_some(&cross),
+        cross_late_ticks,
         hosts: &host_records,
         placement: &placement,
     };

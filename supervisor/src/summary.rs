@@ -262,6 +262,9 @@ pub struct RunFacts<'a> {
     /// Cross-host beacon latency (half the round trip of echoed beacons), when the run spans
     /// hosts.
     pub cross_latency: Option<&'a Latency>,
+    /// Lockstep across hosts: robot-ticks run without a cross-host beacon that was waited
+    /// for (the wait's bound ran out); 0 means the run is the one-host run tick for tick.
+    pub cross_late_ticks: u64,
     /// The other hosts.
     pub hosts: &'a [HostRecord],
     /// Per robot: the host it ran on (`None`: home).
@@ -399,6 +402,7 @@ pub fn build(f: &RunFacts<'_>, o: &Outcome) -> Value {
     if let Some(cross) = f.cross_latency {
         let mut c = cross.to_json();
         c["method"] = json!("half the round trip of beacons echoed by robots on another host");
+        c["late_ticks"] = json!(f.cross_late_ticks);
         doc["latency_cross_host_ns"] = c;
         doc["hosts"] = json!(hosts);
     }

@@ -214,6 +214,28 @@ fn the_tunnel_bridges_a_fleet_service_between_two_prefixes() {
     }
 }
 
+/// Every robot of the run was alive at its end: none left early (`all_reached` counts only
+/// the living).
+fn assert_all_alive(sum: &serde_json::Value) {
+    for r in sum["per_robot"].as_array().unwrap() {
+        assert_eq!(r["alive"], true, "robot {} died: {sum}", r["id"]);
+    }
+}
+
+/// The 1-based number of the first line at which two texts differ.
+fn first_difference(a: &[u8], b: &[u8]) -> usize {
+    let (a, b) = (String::from_utf8_lossy(a), String::from_utf8_lossy(b));
+    let mut n = 1;
+    let (mut la, mut lb) = (a.lines(), b.lines());
+    loop {
+        match (la.next(), lb.next()) {
+            (Some(x), Some(y)) if x == y => n += 1,
+            (None, None) => return 0,
+            _ => return n,
+        }
+    }
+}
+
 #[test]
 fn paper_7_split_over_two_hosts_in_lockstep_matches_the_one_host_run_byte_for_byte() {
     let one = support::run_id();
@@ -240,11 +262,18 @@ fn paper_7_split_over_two_hosts_in_lockstep_matches_the_one_host_run_byte_for_by
     for i in 4..7 {
         assert_eq!(sum["per_robot"][i]["host"], "b");
     }
+    assert_all_alive(&sum);
     assert_eq!(sum["per_robot"][0]["host"], serde_json::Value::Null);
+    // No robot ran a tick without a cross-host beacon it waited for.
+    assert_eq!(sum["latency_cross_host_ns"]["late_ticks"], 0, "{sum}");
     let a = std::fs::read(one_out.join("trajectory.csv")).unwrap();
     let b = std::fs::read(out.join("trajectory.csv")).unwrap();
     assert!(a.len() > 1000);
-    assert!(a == b, "trajectory.csv differs between one host and two");
+    assert!(
+        a == b,
+        "trajectory.csv differs between one host and two, first at line {}",
+        first_difference(&a, &b)
+    );
 
     // The cross-host latency (half round trip) beside the same-host one.
     let cross = &sum["latency_cross_host_ns"];
@@ -276,6 +305,7 @@ fn paper_7_split_over_two_hosts_completes_in_realtime() {
     assert_eq!(sum["mode"], "realtime");
     assert_eq!(sum["completed"], true);
     assert_eq!(sum["all_reached"], true, "{sum}");
+    assert_all_alive(&sum);
     assert!(sum["latency_cross_host_ns"]["samples"].as_u64().unwrap() > 0);
     assert_nothing_left(&run);
 }

@@ -52,7 +52,7 @@ use iceoryx2::prelude::*;
 use ipc_types::bits::{self, RobotBits};
 use ipc_types::clock::monotonic_ns;
 use ipc_types::ids::{RobotId, RunId};
-use ipc_types::robot_to_robot::{Beacon, BEACON_HAS_ESTIMATE};
+use ipc_types::robot_to_robot::{Beacon, BEACON_HAS_ESTIMATE, BEACON_SETUP};
 use ipc_types::robot_to_world::{Command, CMD_HAS_ESTIMATE, CMD_HELLO, CMD_READY};
 use ipc_types::scenario::{Mode, Scenario};
 use ipc_types::services::{self, Ipc};
@@ -406,6 +406,10 @@ impl Taps {
                 drop(s);
                 if b.validate(i as u32).is_err() {
                     self.rejected += 1;
+                    continue;
+                }
+                if b.flags & BEACON_SETUP != 0 {
+                    // A setup probe across hosts (before tick 0), not a beacon of the run.
                     continue;
                 }
                 // A restarted robot counts from zero again.
