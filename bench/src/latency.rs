@@ -28,8 +28,12 @@ use ipc_types::ids::{RobotId, RunId};
 use ipc_types::latency;
 use ipc_types::robot_to_robot::{Beacon, LatencyStats, BEACON_HAS_ESTIMATE};
 use ipc_types::scenario::Scenario;
-use ipc_types::services::{self, Ipc};
+use ipc_types::services;
 use robot::inbox::Inbox;
+
+/// The raw paths' service type: iceoryx2's own `ipc::Service`, not the fleet's `Ipc` (whose
+/// per-sample state is recycled, `ipc_types::service`).
+type Stock = iceoryx2::service::ipc::Service;
 
 /// A plain 64-byte message for the raw paths.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -191,12 +195,12 @@ fn out_of(a: &Args) -> Result<&Path> {
         .ok_or_else(|| anyhow!("the receiver needs --out"))
 }
 
-fn node(cfg: &Config, name: &NodeName) -> Result<Node<Ipc>> {
+fn node<S: iceoryx2::service::Service>(cfg: &Config, name: &NodeName) -> Result<Node<S>> {
     NodeBuilder::new()
         .name(name)
         .config(cfg)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc>()
+        .create::<S>()
         .map_err(|e| anyhow!("cannot create a node: {e:?}"))
 }
 
@@ -327,7 +331,7 @@ fn raw_node_name(a: &Args) -> Result<NodeName> {
 
 fn raw_send(a: &Args) -> Result<()> {
     let cfg = raw_config(&a.run)?;
-    let node = node(&cfg, &raw_node_name(a)?)?;
+    let node = node::<Stock>(&cfg, &raw_node_name(a)?)?;
     let name = raw_name()?;
     let publisher = node
         .service_builder(&name)
@@ -368,7 +372,7 @@ fn raw_send(a: &Args) -> Result<()> {
 fn raw_recv(a: &Args) -> Result<()> {
     let out = out_of(a)?;
     let cfg = raw_config(&a.run)?;
-    let node = node(&cfg, &raw_node_name(a)?)?;
+    let node = node::<Stock>(&cfg, &raw_node_name(a)?)?;
     let name = raw_name()?;
     let sub = node
         .service_builder(&name)

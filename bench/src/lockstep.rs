@@ -30,7 +30,12 @@ use ipc_types::ids::{RobotId, RunId};
 use ipc_types::robot_to_robot::Beacon;
 use ipc_types::robot_to_world::{Command, CMD_HELLO};
 use ipc_types::scenario::Scenario;
-use ipc_types::services::{self, Ipc};
+use ipc_types::services;
+
+/// The raw loop runs on iceoryx2's own `ipc::Service`, not the fleet's `Ipc` (whose
+/// per-sample state is recycled, `ipc_types::service`): it is the machine's ceiling with
+/// stock iceoryx2.
+type Ipc = iceoryx2::service::ipc::Service;
 use ipc_types::world_to_robot::{SenseFrame, SENSE_STOP};
 use robot::shell::UNSUBSCRIBE_AFTER_TICKS;
 

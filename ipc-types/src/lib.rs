@@ -29,6 +29,7 @@ pub mod robot_to_robot;
 pub mod robot_to_world;
 pub mod scenario;
 pub mod schema;
+pub mod service;
 pub mod services;
 pub mod supervisor_to_world;
 pub mod world_to_robot;

@@ -35,7 +35,7 @@ use crate::world_to_robot::SenseFrame;
 use crate::world_to_supervisor::{LinksHeader, RobotTruth, TruthHeader, WorldEvent};
 
 /// The iceoryx2 service flavour every fleet process uses.
-pub type Ipc = iceoryx2::service::ipc::Service;
+pub type Ipc = crate::service::FleetIpc;
 /// An opened publish-subscribe service carrying `T`.
 pub type PubSub<T> = publish_subscribe::PortFactory<Ipc, T, ()>;
 /// An opened publish-subscribe service carrying a slice of `T` behind a header `H`.
@@ -733,10 +733,13 @@ mod tests {
 /// until a `try_wait` clears the flag. Before this, a lockstep run of 8 robots now and then
 /// ran at one tick per world wait slice (50 ms) from some tick on: 102 s and 137 s instead of
 /// 1 s (docs/benchmarks.md).
-pub fn wait_for_notification(
-    listener: &iceoryx2::port::listener::Listener<Ipc>,
+pub fn wait_for_notification<S: iceoryx2::service::Service>(
+    listener: &iceoryx2::port::listener::Listener<S>,
     limit: std::time::Duration,
-) -> bool {
+) -> bool
+where
+    iceoryx2::port::listener::Listener<S>: iceoryx2::prelude::FileDescriptorBased,
+{
     use iceoryx2::prelude::FileDescriptorBased;
     let mut got = false;
     let _ = listener.try_wait(|_| got = true);
@@ -767,12 +770,15 @@ pub fn wait_for_notification(
 /// latency (a kernel wake-up and a context switch per hop) for a core kept busy: worth it only
 /// with a core to spare for every spinning process. Returns whether anything is ready.
 #[inline]
-pub fn spin_then_wait(
-    listener: &iceoryx2::port::listener::Listener<Ipc>,
+pub fn spin_then_wait<S: iceoryx2::service::Service>(
+    listener: &iceoryx2::port::listener::Listener<S>,
     spin: std::time::Duration,
     mut ready: impl FnMut() -> bool,
     limit: std::time::Duration,
-) -> bool {
+) -> bool
+where
+    iceoryx2::port::listener::Listener<S>: iceoryx2::prelude::FileDescriptorBased,
+{
     if !spin.is_zero() {
         let until = std::time::Instant::now() + spin.min(limit);
         loop {

@@ -26,13 +26,13 @@ fn histogram(v: &serde_json::Value) -> BTreeMap<String, u64> {
 }
 
 /// The real robot and world shells run inside `fleet-bench-peer`, whose global allocator
-/// counts; once running, every allocation per tick is one of iceoryx2 0.10's (it boxes a small
-/// shared state for each sample loaned): a robot loans its beacon and its command each tick
-/// (and its two statistics samples every 100th tick), the world one sense frame per robot,
-/// the links and the truth. Any allocation of the fleet's own code on the per-tick path makes
-/// a tick count more than that, and this test fail.
+/// counts every allocation between two ticks once running. A robot loans its beacon and its
+/// command each tick (and its two statistics samples every 100th tick), the world one sense
+/// frame per robot, the links and the truth; with iceoryx2's `ipc::Service` each loan
+/// allocated once (its per-sample state), with the fleet's `FleetIpc` none does. Any
+/// allocation on the per-tick path, the fleet's or iceoryx2's, makes this test fail.
 #[test]
-fn the_running_robot_and_world_allocate_nothing_per_tick_beyond_iceoryx2_loans() {
+fn the_running_robot_and_world_allocate_nothing_per_tick() {
     let id = run_id();
     let robots = 4u64;
     let doc = bench_json(&[
@@ -47,30 +47,30 @@ fn the_running_robot_and_world_allocate_nothing_per_tick_beyond_iceoryx2_loans()
         "--run-id",
         &id,
     ]);
-    let world = histogram(&doc["world"]["per_tick_histogram"]);
-    let world_loans = robots + 2;
-    assert_eq!(doc["world"]["iceoryx2_loans_per_tick"], world_loans);
+    // The loans are still made (a sense frame per robot, links, truth; beacon and command),
+    // but iceoryx2's per-sample state comes from recycled blocks (ipc_types::service).
+    assert_eq!(doc["world"]["iceoryx2_loans_per_tick"], robots + 2);
+    assert_eq!(doc["robot"]["iceoryx2_loans_per_tick"], 2);
     assert!(
         doc["world"]["counted_ticks"].as_u64().unwrap() > 100,
         "{doc}"
     );
+    let world = histogram(&doc["world"]["per_tick_histogram"]);
     assert_eq!(
         world.keys().collect::<Vec<_>>(),
-        vec![&world_loans.to_string()],
+        vec!["0"],
         "world allocations per tick: {doc}"
     );
-    let robot = histogram(&doc["robot"]["per_tick_histogram"]);
     let ticks = doc["robot"]["counted_ticks"].as_u64().unwrap();
     assert!(ticks > 100 * robots, "{doc}");
-    for (allocs, n) in &robot {
-        match allocs.as_str() {
-            // beacon + command
-            "2" => {}
-            // … + the stats and link-stats samples, every 100th tick
-            "4" => assert!(*n <= robots * (ticks / robots / 100 + 1), "{doc}"),
-            _ => panic!("a robot tick with {allocs} allocations ({n} ticks): {doc}"),
-        }
-    }
+    // Every robot tick, the statistics ticks (every 100th: two more loans) included.
+    let robot = histogram(&doc["robot"]["per_tick_histogram"]);
+    assert_eq!(
+        robot.keys().collect::<Vec<_>>(),
+        vec!["0"],
+        "robot allocations per tick: {doc}"
+    );
+    assert_eq!(doc["robot"]["allocs"], 0, "{doc}");
     assert!(processes_of_run(&id).is_empty());
     assert!(shm_files(&id).is_empty(), "{:?}", shm_files(&id));
 }
