@@ -31,9 +31,7 @@ use ipc_types::scenario::Scenario;
 use ipc_types::services;
 use robot::inbox::Inbox;
 
-/// The raw paths' service type: iceoryx2's own `ipc::Service`, not the fleet's `Ipc` (whose
-/// per-sample state is recycled, `ipc_types::service`).
-type Stock = iceoryx2::service::ipc::Service;
+use crate::Stock;
 
 /// A plain 64-byte message for the raw paths.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]

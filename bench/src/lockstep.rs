@@ -31,13 +31,11 @@ use ipc_types::robot_to_robot::Beacon;
 use ipc_types::robot_to_world::{Command, CMD_HELLO};
 use ipc_types::scenario::Scenario;
 use ipc_types::services;
-
-/// The raw loop runs on iceoryx2's own `ipc::Service`, not the fleet's `Ipc` (whose
-/// per-sample state is recycled, `ipc_types::service`): it is the machine's ceiling with
-/// stock iceoryx2.
-type Ipc = iceoryx2::service::ipc::Service;
 use ipc_types::world_to_robot::{SenseFrame, SENSE_STOP};
 use robot::shell::UNSUBSCRIBE_AFTER_TICKS;
+
+// The raw loop is the machine's ceiling with stock iceoryx2.
+use crate::Stock;
 
 /// The world's single wait, as in `world::shell`.
 const WORLD_WAIT: Duration = Duration::from_millis(50);
@@ -104,20 +102,20 @@ fn name(s: String) -> Result<ServiceName> {
     ServiceName::new(&s).map_err(|e| anyhow!("{s}: {e:?}"))
 }
 
-fn node(run: &RunId, robots: usize, who: &str) -> Result<Node<Ipc>> {
+fn node(run: &RunId, robots: usize, who: &str) -> Result<Node<Stock>> {
     let cfg = services::config(run, None, robots);
     NodeBuilder::new()
         .name(&NodeName::new(&format!("bench/raw/{who}")).map_err(|e| anyhow!("{e:?}"))?)
         .config(&cfg)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc>()
+        .create::<Stock>()
         .map_err(|e| anyhow!("cannot create a node: {e:?}"))
 }
 
 fn pubsub<T: core::fmt::Debug + ZeroCopySend + 'static>(
-    node: &Node<Ipc>,
+    node: &Node<Stock>,
     s: String,
-) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>> {
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Stock, T, ()>> {
     let n = name(s)?;
     node.service_builder(&n)
         .publish_subscribe::<T>()
@@ -126,9 +124,9 @@ fn pubsub<T: core::fmt::Debug + ZeroCopySend + 'static>(
 }
 
 fn event(
-    node: &Node<Ipc>,
+    node: &Node<Stock>,
     s: String,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>> {
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Stock>> {
     let n = name(s)?;
     node.service_builder(&n)
         .event()
@@ -137,9 +135,9 @@ fn event(
 }
 
 struct Port {
-    sense: Publisher<Ipc, SenseFrame, ()>,
-    wake: Notifier<Ipc>,
-    cmd: Subscriber<Ipc, Command, ()>,
+    sense: Publisher<Stock, SenseFrame, ()>,
+    wake: Notifier<Stock>,
+    cmd: Subscriber<Stock, Command, ()>,
 }
 
 /// Runs the raw world: handshake, `ticks` lockstep ticks, stop.
@@ -383,8 +381,9 @@ pub fn robot(a: &RobotArgs) -> Result<()> {
         .create()
         .map_err(|e| anyhow!("world notifier: {e:?}"))?;
     // Robot j's subscription and the last tick j was a candidate, as in robot::shell.
-    let mut subs: Vec<Option<(Subscriber<Ipc, Beacon, ()>, u64)>> = (0..n).map(|_| None).collect();
-    let subscribe = |j: usize| -> Result<Subscriber<Ipc, Beacon, ()>> {
+    let mut subs: Vec<Option<(Subscriber<Stock, Beacon, ()>, u64)>> =
+        (0..n).map(|_| None).collect();
+    let subscribe = |j: usize| -> Result<Subscriber<Stock, Beacon, ()>> {
         pubsub::<Beacon>(&node, format!("bench/raw/beacon/{j}"))?
             .subscriber_builder()
             .create()

@@ -12,6 +12,11 @@ mod lockstep;
 mod step;
 mod subcost;
 
+/// The service type of the raw iceoryx2 paths (`latency`'s raw and busy paths, `lockstep`'s
+/// raw loop): iceoryx2's own `ipc::Service`, not the fleet's `services::Ipc` (whose per-sample
+/// state is recycled, `ipc_types::service`), so that they measure stock iceoryx2.
+pub type Stock = iceoryx2::service::ipc::Service;
+
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};

@@ -71,6 +71,11 @@ impl Beacon {
         }
     }
 
+    /// Whether this is a setup probe ([`BEACON_SETUP`]), not a reading.
+    pub fn is_setup_probe(&self) -> bool {
+        self.flags & BEACON_SETUP != 0
+    }
+
     /// Checks the beacon is one robot `expected_robot` could have sent.
     pub fn validate(&self, expected_robot: u32) -> Result<(), Rejection> {
         check::version(self.version)?;

@@ -113,9 +113,10 @@ struct Shell {
     echo_next: usize,
     /// Lockstep: the longest wait for cross-host beacons before a tick goes on without them.
     cross_wait: Duration,
-    /// Lockstep across hosts: between the setup frame and tick 0, this robot publishes setup
-    /// probes; until `ready_at` it waits for its cross-host neighbours' before it says ready.
-    probing: bool,
+    /// Lockstep across hosts, first start: between the setup frame and tick 0 this robot
+    /// publishes setup probes ([`Shell::probing`]); until `ready_at` it waits for its
+    /// cross-host neighbours' before it says ready.
+    probes: bool,
     /// When the robot says ready even if a probe is missing (a neighbour that never started).
     ready_at: Option<Instant>,
     last_probe: Option<Instant>,
@@ -159,7 +160,7 @@ pub fn run_with(args: &Args, hooks: &mut dyn Hooks) -> Result<()> {
             &shell.sense_wake,
             spin,
             || shell.sense_sub.has_samples().unwrap_or(false),
-            if shell.probing {
+            if shell.probing() {
                 PROBE_EVERY
             } else {
                 Duration::from_millis(100)
@@ -315,7 +316,7 @@ impl Shell {
             cross_wait: Duration::from_secs_f64(
                 (scenario.supervisor.lockstep_timeout_s / 4.0).clamp(0.05, 2.0),
             ),
-            probing: false,
+            probes: false,
             ready_at: None,
             last_probe: None,
         })
@@ -348,7 +349,7 @@ impl Shell {
                 {
                     // Ready once the probes have crossed (`probe_step`). A restarted robot
                     // joins a running clock and is ready at once, as on one host.
-                    self.probing = true;
+                    self.probes = true;
                     self.ready_at = Some(Instant::now() + self.cross_wait);
                     self.probe_step();
                 } else {
@@ -371,7 +372,6 @@ impl Shell {
     fn tick(&mut self, frame: &SenseFrame) {
         let k = frame.tick;
         self.last_tick = Some(k);
-        self.probing = false;
         self.inbox.set_links(k, &frame.links_in);
         self.refresh_subscriptions(&frame.near, k);
         self.drain_beacons();
@@ -570,6 +570,11 @@ impl Shell {
         }
     }
 
+    /// Whether this robot publishes setup probes now: from its setup frame until tick 0.
+    fn probing(&self) -> bool {
+        self.probes && self.last_tick.is_none()
+    }
+
     /// Lockstep across hosts, from the setup frame until tick 0. A subscription to a robot on
     /// another host is made at setup, but the tunnels relay its service on their own time, so
     /// beacons of the first ticks could miss it, or arrive after the command that lets the
@@ -579,7 +584,7 @@ impl Shell {
     /// [`Shell::await_cross_host_beacons`] waits for their beacons from tick 1 on), or after
     /// `cross_wait` (a neighbour that never started: its link waits from `since_tick + 3`).
     fn probe_step(&mut self) {
-        if !self.probing {
+        if !self.probing() {
             return;
         }
         if self.last_probe.is_none_or(|t| t.elapsed() >= PROBE_EVERY) {
@@ -638,7 +643,7 @@ impl Shell {
                     self.rejected += 1;
                     continue;
                 }
-                if b.flags & BEACON_SETUP != 0 {
+                if b.is_setup_probe() {
                     // Before tick 0 it says the relay is up; after, it is a late leftover.
                     link.live |= self.last_tick.is_none();
                     continue;

@@ -71,7 +71,7 @@ fn rows_from_mcap(msgs: &[(String, u64, Vec<u8>)], robots: usize) -> Vec<String>
 
 /// Asserts two row lists are equal, showing the first difference (not thousands of rows).
 fn assert_rows_eq(mcap: &[String], csv: &[String]) {
-    if let Some(i) = (0..mcap.len().min(csv.len())).find(|&i| mcap[i] != csv[i]) {
+    if let Some(i) = first_difference(mcap, csv).filter(|&i| i < mcap.len().min(csv.len())) {
         panic!(
             "row {i} differs: run.mcap {:?}, trajectory.csv {:?}",
             mcap[i], csv[i]

@@ -222,20 +222,6 @@ fn assert_all_alive(sum: &serde_json::Value) {
     }
 }
 
-/// The 1-based number of the first line at which two texts differ.
-fn first_difference(a: &[u8], b: &[u8]) -> usize {
-    let (a, b) = (String::from_utf8_lossy(a), String::from_utf8_lossy(b));
-    let mut n = 1;
-    let (mut la, mut lb) = (a.lines(), b.lines());
-    loop {
-        match (la.next(), lb.next()) {
-            (Some(x), Some(y)) if x == y => n += 1,
-            (None, None) => return 0,
-            _ => return n,
-        }
-    }
-}
-
 #[test]
 fn paper_7_split_over_two_hosts_in_lockstep_matches_the_one_host_run_byte_for_byte() {
     let one = support::run_id();
@@ -268,11 +254,17 @@ fn paper_7_split_over_two_hosts_in_lockstep_matches_the_one_host_run_byte_for_by
     assert_eq!(sum["latency_cross_host_ns"]["late_ticks"], 0, "{sum}");
     let a = std::fs::read(one_out.join("trajectory.csv")).unwrap();
     let b = std::fs::read(out.join("trajectory.csv")).unwrap();
+    let lines = |t: &[u8]| -> Vec<String> {
+        String::from_utf8_lossy(t)
+            .lines()
+            .map(str::to_owned)
+            .collect()
+    };
     assert!(a.len() > 1000);
     assert!(
         a == b,
         "trajectory.csv differs between one host and two, first at line {}",
-        first_difference(&a, &b)
+        support::first_difference(&lines(&a), &lines(&b)).map_or(0, |i| i + 1)
     );
 
     // The cross-host latency (half round trip) beside the same-host one.

@@ -236,3 +236,13 @@ pub fn scenario_file(dir: &Path, name: &str, text: &str) -> PathBuf {
     std::fs::write(&p, text).unwrap();
     p
 }
+
+/// The index of the first line at which two lists of lines differ (the shorter one's length
+/// if it is the start of the other), `None` if they are equal: for failure messages that show
+/// one difference, not thousands of lines.
+pub fn first_difference<S: AsRef<str>>(a: &[S], b: &[S]) -> Option<usize> {
+    let common = a.len().min(b.len());
+    (0..common)
+        .find(|&i| a[i].as_ref() != b[i].as_ref())
+        .or((a.len() != b.len()).then_some(common))
+}

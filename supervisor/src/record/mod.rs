@@ -52,7 +52,7 @@ use iceoryx2::prelude::*;
 use ipc_types::bits::{self, RobotBits};
 use ipc_types::clock::monotonic_ns;
 use ipc_types::ids::{RobotId, RunId};
-use ipc_types::robot_to_robot::{Beacon, BEACON_HAS_ESTIMATE, BEACON_SETUP};
+use ipc_types::robot_to_robot::{Beacon, BEACON_HAS_ESTIMATE};
 use ipc_types::robot_to_world::{Command, CMD_HAS_ESTIMATE, CMD_HELLO, CMD_READY};
 use ipc_types::scenario::{Mode, Scenario};
 use ipc_types::services::{self, Ipc};
@@ -408,7 +408,7 @@ impl Taps {
                     self.rejected += 1;
                     continue;
                 }
-                if b.flags & BEACON_SETUP != 0 {
+                if b.is_setup_probe() {
                     // A setup probe across hosts (before tick 0), not a beacon of the run.
                     continue;
                 }
