@@ -333,30 +333,42 @@ fn two_hundred_kill_and_restart_cycles_leak_nothing() {
         "--no-plots",
     ]);
     let sup = fleet.id();
-    // Files and descriptors come and go as robots die and reconnect, so compare the fewest
-    // seen over a stretch of cycles early on with the fewest over a stretch late on: a leak
-    // of one per cycle would raise the floor by 140; sampling under load jitters it by a few
-    // (shared-memory files once by 6 on a cold CI machine), so files may rise by a tenth of
-    // that leak, 14.
+    // Files and descriptors come and go as robots die and reconnect, so compare the median
+    // of the counts sampled over a stretch of cycles early on with the median over a stretch
+    // late on: a leak of one per cycle would raise it by 140. The median is the count of the
+    // usual state, all three robots connected; a robot is dead for only a few milliseconds
+    // of a lockstep cycle, and whether a sample lands in one is luck (the fewest seen, which
+    // this test first compared, once rose by 6 when the late stretch caught none). Sampling
+    // under load still jitters the files by a few, so they may rise by a tenth of that
+    // leak, 14.
     let monitor = crate::deaths::Monitor::attach(&id, 3);
+    let median = |mut v: Vec<usize>| {
+        v.sort_unstable();
+        v[v.len() / 2]
+    };
     let window = |from: u64, to: u64| {
         monitor.wait_for_tick(from);
         let world = world_process(&id);
-        let mut floor = (usize::MAX, usize::MAX, usize::MAX, 0u64, 0u64);
-        while monitor.latest() < to {
-            let (sfd, srss) = resources(sup);
-            let (wfd, wrss) = resources(world.pid);
-            let files = shm_files(&id).len();
-            floor = (
-                floor.0.min(sfd),
-                floor.1.min(wfd),
-                floor.2.min(files),
-                srss,
-                wrss,
-            );
+        let (mut sup_fds, mut world_fds, mut files) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut srss, mut wrss) = (0u64, 0u64);
+        while monitor.latest() < to || sup_fds.is_empty() {
+            let (sfd, s) = resources(sup);
+            let (wfd, w) = resources(world.pid);
+            sup_fds.push(sfd);
+            world_fds.push(wfd);
+            files.push(shm_files(&id).len());
+            (srss, wrss) = (s, w);
             std::thread::sleep(std::time::Duration::from_millis(5));
         }
-        floor
+        let samples = sup_fds.len();
+        (
+            median(sup_fds),
+            median(world_fds),
+            median(files),
+            srss,
+            wrss,
+            samples,
+        )
     };
     // Cycle k kills at tick 50 + 20 k: cycles 20 to 45, and cycles 160 to 185.
     let early = window(450, 950);
@@ -371,7 +383,9 @@ fn two_hundred_kill_and_restart_cycles_leak_nothing() {
         .map(|r| r["restarts"].as_u64().unwrap())
         .sum();
     assert_eq!(restarts, 200);
-    eprintln!("floors early {early:?}, late {late:?} (supervisor fds, world fds, files, RSS kB)");
+    eprintln!(
+        "medians early {early:?}, late {late:?} (supervisor fds, world fds, files, RSS kB, samples)"
+    );
     assert!(
         late.0 <= early.0 + 3,
         "supervisor fds {} -> {}",
