@@ -87,6 +87,10 @@ def main():
         ("gate-lamp-7", "held out, sixth set"),
         ("slant-gauss-8", "held out, sixth set"),
         ("dark-quad-6", "held out, sixth set"),
+        ("hook-lamp-6", "held out, seventh set"),
+        ("fence-gauss-8", "held out, seventh set"),
+        ("chicane-quad-7", "held out, seventh set"),
+        ("posts-lamp-9", "held out, seventh set"),
     ]
     if untuned_seeds and any((base / u).exists() for u, _ in untuned):
         body += [
