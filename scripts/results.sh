@@ -5,10 +5,14 @@
 #   scripts/results.sh                 # all of it (about 35 minutes on 2 cores)
 #   SEEDS=1..10 UNTUNED_SEEDS=1..5 scripts/results.sh     # a quick look
 #   UNTUNED="tilted-5 low-lamp-7" scripts/results.sh      # only these untuned scenarios
+#   ONLY=gradient scripts/results.sh   # only the configurations whose name starts so
 #
 # With UNTUNED set, the paper sweeps are skipped and only the listed scenarios are swept; the
 # tables are built from every sweep in $OUT, so the others come from the previous full run —
-# which is right only if the controllers have not changed since.
+# which is right only if the controllers have not changed since. The same holds for ONLY: the
+# other configurations' rows come from the previous run, right only if their controller's
+# runs are unchanged (a change to gradient alone leaves nm-ssc's and esc's runs as they were:
+# check a few trajectories byte for byte before relying on that).
 #
 # The sweeps land in $OUT (default runs/results); docs/results.md is rewritten between its
 # "results:begin" and "results:end" markers, the discussion around them is left alone.
@@ -27,6 +31,7 @@ LIAR='faults=[{kind="byzantine", robot=2, from_s=0.0, lie="fixed", value=[2.0, -
 sweep() { # name scenario args...
   local name=$1 scen=$2
   shift 2
+  case $name in "${ONLY:-}"*) ;; *) return 0 ;; esac
   echo "sweep $scen $name" >&2
   "$F" sweep "$scen" --seeds "$SEEDS" --out "$OUT/$scen/$name" --quiet --no-mcap "$@"
 }
@@ -54,6 +59,7 @@ for scen in ${UNTUNED:-cluttered-4 lamp-12 offset-gaussian-5 far-lamp-6 ring-9 t
   usweep() { # name args...
     local name=$1
     shift
+    case $name in "${ONLY:-}"*) ;; *) return 0 ;; esac
     echo "sweep $scen $name" >&2
     "$F" sweep "$file" --seeds "$UNTUNED_SEEDS" --out "$OUT/$scen/$name" --quiet --no-mcap "$@"
   }

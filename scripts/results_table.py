@@ -100,12 +100,12 @@ def main():
             f"Seeds {untuned_seeds} of each scenario file in `scenarios/` (lockstep, release "
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
-            "written and frozen before any controller ran on them (six sets, each written "
-            "before the revision that first ran it). The fifth set ran once cleanly, at 6be96a9, "
-            "on the controllers of the fourth set's pass; this revision's change to the safety "
-            "filter (an obstacle barrier on the body centre; kept detour sides for nm-ssc) was "
-            "developed on the fourth and fifth sets, so of the held-out sets only the sixth is "
-            "clean for this revision (docs/results.md, discussion, has the fifth set's clean run).",
+            "written and frozen before any controller ran on them (seven sets, each written "
+            "before the revision that first ran it). This revision's change, gradient's way "
+            "round the map's obstacles (docs/controllers.md §4), was developed on scenarios of "
+            "the fourth to sixth sets and the paper's; nm-ssc is unchanged (its runs repeat "
+            "byte for byte). So of the held-out sets only the seventh is clean for this "
+            "revision (docs/results.md, discussion).",
         ]
         for u, role in untuned:
             if (base / u).exists():

@@ -26,6 +26,7 @@ use std::cell::OnceCell;
 use ipc_types::MAX_ROBOTS;
 
 use super::esc::Esc;
+use super::route::Route;
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
 use super::wmsr::{Dedup, SharedEstimate};
 use super::{Clock, Controller, Neighbour, Output, Params, Sense};
@@ -554,6 +555,14 @@ pub struct Peak {
     /// The model.
     pub model: Quad,
 }
+
+/// How much farther out than the way's margin its corners lie (metres), so that a robot
+/// heading for a corner does not brush the obstacle's barrier on the way ([`Route`]).
+pub const ROUTE_EXTRA_M: f64 = 0.15;
+
+/// How far up the slope (metres) the point lies that an ascending robot finds its way round
+/// obstacles to ([`Route`]).
+pub const ASCENT_REACH_M: f64 = 1.0;
 
 /// The prior weight that keeps each robot's own offset near the others' (in readings): the
 /// offsets of a fit with few readings per robot stay close together, and with many they are
@@ -1482,6 +1491,7 @@ pub struct Gradient {
     formation: Formation,
     mode: Mode,
     plane: Option<Plane>,
+    route: Route,
 }
 
 impl Gradient {
@@ -1490,6 +1500,13 @@ impl Gradient {
         let t = p.cfg.tunables();
         let filter = SafetyFilter::new(p).with_reversing(true);
         let formation = Formation::new(filter.crowd_spacing());
+        // The centre follows the way; the look-ahead point, ℓ ahead of it, keeps the
+        // barrier's clearance + ℓ: so the way keeps clearance + 2ℓ.
+        let route = Route::new(
+            &p.obstacles,
+            filter.clearance() + 2.0 * filter.lookahead(),
+            ROUTE_EXTRA_M,
+        );
         Self {
             f: p.cfg.resilience_f as usize,
             cancel: p.cfg.noise_cancellation,
@@ -1518,6 +1535,7 @@ impl Gradient {
             formation,
             mode: Mode::Esc,
             plane: None,
+            route,
         }
     }
 
@@ -1696,15 +1714,32 @@ impl Controller for Gradient {
         let (mode, u_nom) = match (in_view >= 3, shared, self.plane) {
             (true, Some(x), _) => {
                 let slot = self.formation.slot(pos, neighbours, x);
-                let pull = [
-                    self.gain * (slot[0] - pos[0]),
-                    self.gain * (slot[1] - pos[1]),
-                ];
+                // Straight at the slot, or, where an obstacle is in the way, at the next
+                // corner of the way round it, as fast as the whole way's length asks.
+                let leg = self.route.leg(pos, slot);
+                let to = [leg.to[0] - pos[0], leg.to[1] - pos[1]];
+                let k = self.gain * leg.length / to[0].hypot(to[1]).max(1e-9);
+                let pull = [k * to[0], k * to[1]];
                 (Mode::Settle, coop(clamp_norm(pull, self.v_max)))
             }
             (true, None, Some(_)) if local.is_some() => {
                 let g = local.map_or([0.0; 2], |pl| pl.gradient);
-                let up = [self.gain * g[0], self.gain * g[1]];
+                let mut up = [self.gain * g[0], self.gain * g[1]];
+                // Where the slope leads into an obstacle, the way round it to a point
+                // ASCENT_REACH_M up the slope, at the same speed.
+                let n = g[0].hypot(g[1]);
+                if n > 0.0 {
+                    let ahead = [
+                        pos[0] + ASCENT_REACH_M * g[0] / n,
+                        pos[1] + ASCENT_REACH_M * g[1] / n,
+                    ];
+                    let leg = self.route.leg(pos, ahead);
+                    if leg.to != ahead {
+                        let to = [leg.to[0] - pos[0], leg.to[1] - pos[1]];
+                        let k = up[0].hypot(up[1]) / to[0].hypot(to[1]).max(1e-9);
+                        up = [k * to[0], k * to[1]];
+                    }
+                }
                 (Mode::Ascend, coop(clamp_norm(up, self.v_max)))
             }
             _ => {

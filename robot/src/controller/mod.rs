@@ -12,6 +12,7 @@ pub mod esc;
 pub mod gradient;
 pub mod lie;
 pub mod nm_ssc;
+pub mod route;
 pub mod safety;
 #[cfg(test)]
 mod testbed;

@@ -332,6 +332,11 @@ impl SafetyFilter {
         self.ell
     }
 
+    /// How far the body centre keeps from an obstacle's surface.
+    pub fn clearance(&self) -> f64 {
+        self.clearance
+    }
+
     /// The centre distance D_s that robot pairs keep.
     pub fn safety_distance(&self) -> f64 {
         self.d_s

@@ -439,6 +439,18 @@ mod tests {
         }
     }
 
+    /// gradient's way round the map (`route.rs`): behind a long wall, without it, no run of
+    /// these reached the source in the fleet (docs/results.md).
+    #[test]
+    fn gradient_goes_round_long_walls_without_contacts() {
+        for file in ["wall-lamp-5", "dark-quad-6"] {
+            let path = format!("{}/../scenarios/{file}.toml", env!("CARGO_MANIFEST_DIR"));
+            let w = sweep(&from_file(&path, ControllerKind::Gradient), 1..=10, None);
+            assert_safe(&format!("gradient {file}"), &w);
+            assert!(w.success_rate() >= 0.9, "{file}: {w:?}");
+        }
+    }
+
     #[test]
     fn noise_cancellation_beats_the_door_light() {
         let with = sweep(&setup(3, ControllerKind::NmSsc, true, 1), seeds(), None);

@@ -1,0 +1,403 @@
+//! The way to a goal round the map's obstacles: gradient's nominal pull heads for the first
+//! corner of the shortest path to its slot instead of straight at it where the straight line
+//! is blocked (docs/controllers.md, gradient).
+//!
+//! The safety filter keeps a robot out of an obstacle and slides it along the surface, but a
+//! slide is local: a goal straight behind a long wall leaves a robot at the wall's face,
+//! which is where gradient's teams ended on every long-wall scenario. The map is known to
+//! every robot (SPEC §4's obstacles are the scenario's, the same list the filter uses), so
+//! the way round is a shortest path in the visibility graph of the obstacles grown by the
+//! robot's margin: its nodes are points just outside each grown obstacle (a rectangle's four
+//! corners pushed out diagonally, eight points round a disc), an edge joins two points the
+//! straight segment between which keeps the margin from every obstacle. The graph of the
+//! static map is built once; a query adds the robot and its goal, and runs only where the
+//! straight line is blocked. Nothing here allocates after [`Route::new`].
+
+use ipc_types::scenario::Obstacle;
+
+/// Points round a disc obstacle.
+const DISC_POINTS: usize = 8;
+
+/// A new first corner replaces the one the robot is heading for only if its way is shorter
+/// by this much (metres): near the middle of a wall both ends are about as far, and a robot
+/// that switched each tick would stay there.
+pub const SWITCH_M: f64 = 0.2;
+
+/// How much more than the margin (metres) the straight line must keep before a robot on its
+/// way round a corner takes it.
+pub const RESUME_M: f64 = 0.05;
+
+/// A robot this close (metres) to a node is there.
+pub const REACHED_M: f64 = 0.05;
+
+/// The grown map and its visibility graph.
+#[derive(Debug, Clone)]
+pub struct Route {
+    obstacles: Vec<Obstacle>,
+    /// How far from every obstacle a segment must keep to be free.
+    free: f64,
+    nodes: Vec<[f64; 2]>,
+    /// `seen[i * n + j]`: nodes i and j see each other.
+    seen: Vec<bool>,
+    /// Scratch of a query: each node's distance to the goal, and whether it is final.
+    to_goal: Vec<f64>,
+    done: Vec<bool>,
+    /// The node the robot heads for, once it has chosen one.
+    heading_for: Option<usize>,
+}
+
+/// Where to head for: the point, and the length of the way to the goal through it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Leg {
+    /// The next point of the way: the goal itself where the straight line is free.
+    pub to: [f64; 2],
+    /// The length of the whole way to the goal.
+    pub length: f64,
+}
+
+impl Route {
+    /// The visibility graph of `obstacles` for a robot that keeps `margin` (metres, between
+    /// the obstacle's surface and the point it steers) from them: segments keep `margin`,
+    /// nodes lie `margin + extra` out.
+    pub fn new(obstacles: &[Obstacle], margin: f64, extra: f64) -> Self {
+        let out = margin + extra.max(0.0);
+        let mut nodes = Vec::new();
+        for o in obstacles {
+            match *o {
+                Obstacle::Rect { min, max } => {
+                    // Corners pushed out along both axes: the segment between two corners of
+                    // one face keeps `out` from that face.
+                    for (x, y) in [
+                        (min[0] - out, min[1] - out),
+                        (max[0] + out, min[1] - out),
+                        (max[0] + out, max[1] + out),
+                        (min[0] - out, max[1] + out),
+                    ] {
+                        nodes.push([x, y]);
+                    }
+                }
+                Obstacle::Circle { center, radius_m } => {
+                    // A regular polygon whose sides keep `out` from the disc.
+                    let step = std::f64::consts::TAU / DISC_POINTS as f64;
+                    let r = (radius_m.max(0.0) + out) / (0.5 * step).cos();
+                    for k in 0..DISC_POINTS {
+                        let a = k as f64 * step;
+                        nodes.push([center[0] + r * a.cos(), center[1] + r * a.sin()]);
+                    }
+                }
+            }
+        }
+        let mut route = Self {
+            obstacles: obstacles.to_vec(),
+            free: margin,
+            nodes: Vec::new(),
+            seen: Vec::new(),
+            to_goal: Vec::new(),
+            done: Vec::new(),
+            heading_for: None,
+        };
+        // A node inside another grown obstacle (where two touch) is no way round.
+        nodes.retain(|&p| route.clear_of_all(p, margin));
+        let n = nodes.len();
+        let mut seen = vec![false; n * n];
+        for i in 0..n {
+            for j in i + 1..n {
+                let s = route.segment_free(nodes[i], nodes[j]);
+                seen[i * n + j] = s;
+                seen[j * n + i] = s;
+            }
+        }
+        route.nodes = nodes;
+        route.seen = seen;
+        route.to_goal = vec![0.0; n];
+        route.done = vec![false; n];
+        route
+    }
+
+    /// Whether `p` keeps `d` from every obstacle.
+    fn clear_of_all(&self, p: [f64; 2], d: f64) -> bool {
+        self.obstacles.iter().all(|o| o.signed_distance(p) >= d)
+    }
+
+    /// Whether the segment from `a` to `b` keeps the margin from every obstacle — or, from one
+    /// that `a` or `b` is already nearer than the margin, as much as they keep.
+    fn segment_free(&self, a: [f64; 2], b: [f64; 2]) -> bool {
+        self.segment_keeps(a, b, self.free)
+    }
+
+    /// Whether the segment from `a` to `b` keeps `free` from every obstacle, or as much as its
+    /// ends keep.
+    fn segment_keeps(&self, a: [f64; 2], b: [f64; 2], free: f64) -> bool {
+        self.obstacles.iter().all(|o| {
+            let near = o.signed_distance(a).min(o.signed_distance(b));
+            let keep = free.min(near - 1e-3);
+            keep > 0.0 && segment_distance(o, a, b) >= keep
+        })
+    }
+
+    /// Where a robot at `from` heads for on its way to `goal`. The goal itself where the
+    /// straight line is free or no way round is known; else the first node of the shortest
+    /// way, kept while it is within [`SWITCH_M`] of the best — unless the best way leads on
+    /// through it.
+    pub fn leg(&mut self, from: [f64; 2], goal: [f64; 2]) -> Leg {
+        let straight = Leg {
+            to: goal,
+            length: dist(from, goal),
+        };
+        // A robot on its way round takes the straight line again only once it keeps
+        // [`RESUME_M`] more: where it only just clears, heading for the corner and heading
+        // straight alternate, and a robot that keeps turning one way and the other goes nowhere.
+        let free = if self.heading_for.is_some() {
+            self.free + RESUME_M
+        } else {
+            self.free
+        };
+        if self.nodes.is_empty() || self.segment_keeps(from, goal, free) {
+            self.heading_for = None;
+            return straight;
+        }
+        // Dijkstra from the goal over the nodes (a dense graph of a few dozen).
+        let n = self.nodes.len();
+        for i in 0..n {
+            self.to_goal[i] = if self.segment_free(self.nodes[i], goal) {
+                dist(self.nodes[i], goal)
+            } else {
+                f64::INFINITY
+            };
+            self.done[i] = false;
+        }
+        loop {
+            let mut best: Option<usize> = None;
+            for i in 0..n {
+                if !self.done[i]
+                    && self.to_goal[i].is_finite()
+                    && best.is_none_or(|b| self.to_goal[i] < self.to_goal[b])
+                {
+                    best = Some(i);
+                }
+            }
+            let Some(u) = best else { break };
+            self.done[u] = true;
+            for v in 0..n {
+                if !self.done[v] && self.seen[u * n + v] {
+                    let d = self.to_goal[u] + dist(self.nodes[u], self.nodes[v]);
+                    if d < self.to_goal[v] {
+                        self.to_goal[v] = d;
+                    }
+                }
+            }
+        }
+        // A node the robot is at is no place to head for: it heads on from there.
+        let cost = |r: &Self, i: usize| -> f64 {
+            let there = dist(from, r.nodes[i]) < REACHED_M;
+            if !there && r.to_goal[i].is_finite() && r.segment_free(from, r.nodes[i]) {
+                dist(from, r.nodes[i]) + r.to_goal[i]
+            } else {
+                f64::INFINITY
+            }
+        };
+        // Of ways equally short, the one whose next node is furthest along: a robot at a node
+        // heads on to the next.
+        let mut best: Option<(usize, f64)> = None;
+        for i in 0..n {
+            let c = cost(self, i);
+            let better = |(b, bc): (usize, f64)| {
+                c < bc - 1e-9 || (c <= bc + 1e-9 && self.to_goal[i] < self.to_goal[b])
+            };
+            if c.is_finite() && best.is_none_or(better) {
+                best = Some((i, c));
+            }
+        }
+        let Some((mut pick, mut length)) = best else {
+            self.heading_for = None;
+            return straight;
+        };
+        if let Some(k) = self.heading_for {
+            // The best way may lead through the kept node itself (the robot is past it or
+            // at it): then it is the same way, further on, and it is taken.
+            let through =
+                self.to_goal[k] - dist(self.nodes[k], self.nodes[pick]) - self.to_goal[pick];
+            let c = cost(self, k);
+            if k != pick && through.abs() > 1e-9 && c <= length + SWITCH_M {
+                (pick, length) = (k, c);
+            }
+        }
+        self.heading_for = Some(pick);
+        Leg {
+            to: self.nodes[pick],
+            length,
+        }
+    }
+
+    /// The nodes of the graph (for tests and figures).
+    pub fn nodes(&self) -> &[[f64; 2]] {
+        &self.nodes
+    }
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// The distance of `p` from the segment `a`–`b`.
+fn point_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let ab = [b[0] - a[0], b[1] - a[1]];
+    let l2 = ab[0] * ab[0] + ab[1] * ab[1];
+    let t = if l2 > 0.0 {
+        (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    dist(p, [a[0] + t * ab[0], a[1] + t * ab[1]])
+}
+
+/// The distance between the segment `a`–`b` and the obstacle `o` (0 where they meet).
+pub fn segment_distance(o: &Obstacle, a: [f64; 2], b: [f64; 2]) -> f64 {
+    match *o {
+        Obstacle::Circle { center, radius_m } => (point_segment(center, a, b) - radius_m).max(0.0),
+        Obstacle::Rect { min, max } => {
+            // Liang–Barsky: does the segment enter the rectangle?
+            let d = [b[0] - a[0], b[1] - a[1]];
+            let (mut t0, mut t1) = (0.0f64, 1.0f64);
+            let mut meets = true;
+            for (p, q) in [
+                (-d[0], a[0] - min[0]),
+                (d[0], max[0] - a[0]),
+                (-d[1], a[1] - min[1]),
+                (d[1], max[1] - a[1]),
+            ] {
+                if p == 0.0 {
+                    if q < 0.0 {
+                        meets = false;
+                        break;
+                    }
+                } else {
+                    let r = q / p;
+                    if p < 0.0 {
+                        t0 = t0.max(r);
+                    } else {
+                        t1 = t1.min(r);
+                    }
+                    if t0 > t1 {
+                        meets = false;
+                        break;
+                    }
+                }
+            }
+            if meets {
+                return 0.0;
+            }
+            // Apart: the nearest pair is an end of the segment and the rectangle, or a corner
+            // of the rectangle and the segment.
+            let corners = [min, [max[0], min[1]], max, [min[0], max[1]]];
+            corners
+                .iter()
+                .map(|&c| point_segment(c, a, b))
+                .chain([o.signed_distance(a), o.signed_distance(b)])
+                .fold(f64::INFINITY, f64::min)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wall() -> Obstacle {
+        Obstacle::Rect {
+            min: [-1.0, 0.2],
+            max: [0.8, 0.35],
+        }
+    }
+
+    #[test]
+    fn segment_distances_of_discs_and_rectangles() {
+        let disc = Obstacle::Circle {
+            center: [0.0, 0.0],
+            radius_m: 0.5,
+        };
+        assert!((segment_distance(&disc, [-2.0, 1.0], [2.0, 1.0]) - 0.5).abs() < 1e-12);
+        assert_eq!(segment_distance(&disc, [-2.0, 0.0], [2.0, 0.0]), 0.0);
+        let w = wall();
+        // Straight through, along a face 0.1 off, past a corner.
+        assert_eq!(segment_distance(&w, [0.0, -1.0], [0.0, 1.0]), 0.0);
+        assert!((segment_distance(&w, [-2.0, 0.1], [2.0, 0.1]) - 0.1).abs() < 1e-12);
+        let d = segment_distance(&w, [1.0, 0.0], [1.0, 1.0]);
+        assert!((d - 0.2).abs() < 1e-12, "{d}");
+        let diag = segment_distance(&w, [1.1, 0.0], [0.9, 0.5]);
+        assert!(diag > 0.0 && diag < 0.2, "{diag}");
+    }
+
+    #[test]
+    fn a_free_straight_line_is_the_way_and_a_wall_is_gone_round_its_nearer_end() {
+        let mut r = Route::new(&[wall()], 0.2, 0.1);
+        // Beside the wall: straight.
+        let leg = r.leg([1.5, -1.0], [1.5, 1.0]);
+        assert_eq!(leg.to, [1.5, 1.0]);
+        assert!((leg.length - 2.0).abs() < 1e-12);
+        // Behind it, nearer its east end: round that end, past the corner 0.3 out.
+        let leg = r.leg([0.5, -0.5], [0.3, 1.0]);
+        assert!(
+            (leg.to[0] - 1.1).abs() < 1e-12 && (leg.to[1] + 0.1).abs() < 1e-12,
+            "{leg:?}"
+        );
+        let direct = dist([0.5, -0.5], [0.3, 1.0]);
+        assert!(leg.length > direct && leg.length < direct + 1.5, "{leg:?}");
+        // Nearer the west end: round that one.
+        let mut r = Route::new(&[wall()], 0.2, 0.1);
+        let leg = r.leg([-0.6, -0.5], [-0.4, 1.0]);
+        assert!((leg.to[0] + 1.3).abs() < 1e-12, "{leg:?}");
+    }
+
+    #[test]
+    fn a_hooked_wall_is_gone_round_its_open_end_and_the_first_corner_is_kept_near_a_tie() {
+        // A short hook at the east end lengthens the east way; a long one closes it.
+        let free = Route::new(&[wall()], 0.2, 0.1).leg([0.6, -0.6], [0.3, 1.0]);
+        let hook = |top: f64| Obstacle::Rect {
+            min: [0.65, 0.35],
+            max: [0.8, top],
+        };
+        let short = Route::new(&[wall(), hook(0.9)], 0.2, 0.1).leg([0.6, -0.6], [0.3, 1.0]);
+        assert!(
+            short.to[0] > 0.8 && short.length > free.length + 0.3,
+            "{short:?} {free:?}"
+        );
+        let long = Route::new(&[wall(), hook(4.0)], 0.2, 0.1).leg([0.6, -0.6], [0.3, 1.0]);
+        assert!(long.to[0] < -1.0, "{long:?}");
+        // Once heading west, a slightly better east way does not turn the robot round.
+        let mut r = Route::new(&[wall()], 0.2, 0.1);
+        let first = r.leg([-0.15, -0.5], [-0.1, 1.0]);
+        assert!(first.to[0] < 0.0, "{first:?}");
+        let next = r.leg([-0.05, -0.5], [-0.1, 1.0]);
+        assert_eq!(next.to, first.to, "kept within SWITCH_M");
+        // At the corner headed for, the robot heads on along the wall to the next one.
+        let mut r2 = r.clone();
+        let at = r2.leg(first.to, [-0.1, 1.0]);
+        assert!(
+            (at.to[0] - first.to[0]).abs() < 1e-12 && at.to[1] > first.to[1],
+            "{at:?}"
+        );
+        let far = r.leg([0.6, -0.5], [-0.1, 1.0]);
+        assert!(far.to[0] > 0.8, "switched once clearly shorter: {far:?}");
+    }
+
+    #[test]
+    fn nodes_inside_a_neighbouring_obstacle_are_dropped_and_an_unreachable_goal_is_straight() {
+        // A post just off the wall's north-east corner covers that corner's node, and the
+        // wall one of the post's.
+        let post = Obstacle::Circle {
+            center: [1.1, 0.65],
+            radius_m: 0.1,
+        };
+        let r = Route::new(&[wall(), post.clone()], 0.2, 0.1);
+        assert_eq!(r.nodes().len(), 4 + 8 - 2, "{:?}", r.nodes());
+        assert!(!r.nodes().contains(&[1.1, 0.65]));
+        for &p in r.nodes() {
+            assert!(wall().signed_distance(p) >= 0.2 && post.signed_distance(p) >= 0.2);
+        }
+        // A goal inside a wall cannot be reached: the robot is left to the safety filter.
+        let mut r = Route::new(&[wall()], 0.2, 0.1);
+        let leg = r.leg([0.0, -1.0], [0.0, 0.3]);
+        assert_eq!(leg.to, [0.0, 0.3]);
+    }
+}
