@@ -1453,7 +1453,7 @@ pub fn clamp_norm(u: [f64; 2], limit: f64) -> [f64; 2] {
 /// What the gradient controller did at its last step (for tests and logs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mode {
-    /// Fewer than three robots in view, or nothing usable: the ESC baseline.
+    /// No estimate and fewer than three robots in view, or nothing usable: the ESC baseline.
     Esc,
     /// Up the least-squares gradient.
     Ascend,
@@ -1707,12 +1707,13 @@ impl Controller for Gradient {
         // another's: the plain innovation weight.
         let shared = self.shared.update(own_estimate, neighbours, self.f, eta);
 
-        // The nominal velocity: to the robot's slot round the shared estimate, else up the
-        // gradient, else the ESC baseline; and the push that spreads a crowd.
+        // The nominal velocity: to the robot's slot round the shared estimate (whatever it
+        // hears: a robot a wall cuts off from the team still knows where the team is going),
+        // else up the gradient, else the ESC baseline; and the push that spreads a crowd.
         let push = self.filter.spread(sense, neighbours);
         let coop = |u: [f64; 2]| deadband([u[0] + push[0], u[1] + push[1]], self.gain * DEADBAND_M);
         let (mode, u_nom) = match (in_view >= 3, shared, self.plane) {
-            (true, Some(x), _) => {
+            (_, Some(x), _) => {
                 let slot = self.formation.slot(pos, neighbours, x);
                 // Straight at the slot, or, where an obstacle is in the way, at the next
                 // corner of the way round it, as fast as the whole way's length asks.
