@@ -28,10 +28,13 @@ F=target/release/fleet
 # One byzantine robot lying "fixed", far from the source (SPEC §5): robot 2 of either team.
 LIAR='faults=[{kind="byzantine", robot=2, from_s=0.0, lie="fixed", value=[2.0, -2.0], light_value=10.0}]'
 
+# Whether configuration $1 is among those ONLY asks for (all of them without it).
+wanted() { case $1 in "${ONLY:-}"*) return 0 ;; esac; return 1; }
+
 sweep() { # name scenario args...
   local name=$1 scen=$2
   shift 2
-  case $name in "${ONLY:-}"*) ;; *) return 0 ;; esac
+  wanted "$name" || return 0
   echo "sweep $scen $name" >&2
   "$F" sweep "$scen" --seeds "$SEEDS" --out "$OUT/$scen/$name" --quiet --no-mcap "$@"
 }
@@ -59,7 +62,7 @@ for scen in ${UNTUNED:-cluttered-4 lamp-12 offset-gaussian-5 far-lamp-6 ring-9 t
   usweep() { # name args...
     local name=$1
     shift
-    case $name in "${ONLY:-}"*) ;; *) return 0 ;; esac
+    wanted "$name" || return 0
     echo "sweep $scen $name" >&2
     "$F" sweep "$file" --seeds "$UNTUNED_SEEDS" --out "$OUT/$scen/$name" --quiet --no-mcap "$@"
   }

@@ -1718,9 +1718,7 @@ impl Controller for Gradient {
                 // Straight at the slot, or, where an obstacle is in the way, at the next
                 // corner of the way round it, as fast as the whole way's length asks.
                 let leg = self.route.leg(pos, slot);
-                let to = [leg.to[0] - pos[0], leg.to[1] - pos[1]];
-                let k = self.gain * leg.length / to[0].hypot(to[1]).max(1e-9);
-                let pull = [k * to[0], k * to[1]];
+                let pull = leg.velocity(pos, self.gain * leg.length);
                 (Mode::Settle, coop(clamp_norm(pull, self.v_max)))
             }
             (true, None, Some(_)) if local.is_some() => {
@@ -1735,10 +1733,8 @@ impl Controller for Gradient {
                         pos[1] + ASCENT_REACH_M * g[1] / n,
                     ];
                     let leg = self.route.leg(pos, ahead);
-                    if leg.to != ahead {
-                        let to = [leg.to[0] - pos[0], leg.to[1] - pos[1]];
-                        let k = up[0].hypot(up[1]) / to[0].hypot(to[1]).max(1e-9);
-                        up = [k * to[0], k * to[1]];
+                    if leg.round {
+                        up = leg.velocity(pos, up[0].hypot(up[1]));
                     }
                 }
                 (Mode::Ascend, coop(clamp_norm(up, self.v_max)))

@@ -53,6 +53,17 @@ pub struct Leg {
     pub to: [f64; 2],
     /// The length of the whole way to the goal.
     pub length: f64,
+    /// Whether `to` is a corner of a way round, not the goal.
+    pub round: bool,
+}
+
+impl Leg {
+    /// The velocity of `speed` from `from` towards [`to`](Self::to).
+    pub fn velocity(&self, from: [f64; 2], speed: f64) -> [f64; 2] {
+        let d = [self.to[0] - from[0], self.to[1] - from[1]];
+        let k = speed / d[0].hypot(d[1]).max(1e-9);
+        [k * d[0], k * d[1]]
+    }
 }
 
 impl Route {
@@ -143,6 +154,7 @@ impl Route {
         let straight = Leg {
             to: goal,
             length: dist(from, goal),
+            round: false,
         };
         // A robot on its way round takes the straight line again only once it keeps
         // [`RESUME_M`] more: where it only just clears, heading for the corner and heading
@@ -226,6 +238,7 @@ impl Route {
         Leg {
             to: self.nodes[pick],
             length,
+            round: true,
         }
     }
 
