@@ -7,8 +7,10 @@
 //! centre. With `resilience_f = F` and at least 3 + F readings it first drops F neighbour
 //! readings — those whose readings have misfitted the others' worst over the last tens of
 //! seconds ([`Strikes`]; each tick's misfit is the standardised residual against a plane, or
-//! with six readings or more an isotropic quadratic, which a smooth peak is locally) — and
-//! refits; with fewer readings nothing can be told apart and all are used. The kept readings
+//! with six readings or more an isotropic quadratic, which a smooth peak is locally; with
+//! exactly 3 + F readings, where one tick's residuals are all alike, how far each reading's
+//! deviation from the running fit has moved from that robot's usual one) — and refits; with
+//! fewer readings nothing can be told apart and all are used. The kept readings
 //! also feed a running fit of an isotropic quadratic ([`QuadFit`]: one level per robot for
 //! the sensors' offsets, a heading term for the detector's baseline, forgetting with travel
 //! over `fit_memory_m`); where it has a well-determined peak, that peak is the robot's own
@@ -425,6 +427,14 @@ pub const MISFIT_CAP: f64 = 100.0;
 /// Time constant, seconds, of the misfit score that gives the trimmed fit a memory.
 pub const MISFIT_TAU_S: f64 = 30.0;
 
+/// Time constant, seconds, of the running mean that stands for a robot's level where the
+/// trimmed fit has only 3 + F readings ([`Strikes::track`]).
+pub const LEVEL_TAU_S: f64 = 10.0;
+
+/// With 3 + F readings, the misfit score above which a robot may be dropped ([`Strikes`]):
+/// an honest one scores about one.
+pub const EXACT_MIN_SCORE: f64 = 2.0;
+
 /// A robot dropped from the trimmed fit stays dropped until another one's misfit score is
 /// this many times its own.
 pub const MISFIT_HYSTERESIS: f64 = 2.0;
@@ -442,6 +452,12 @@ pub const MISFIT_HYSTERESIS: f64 = 2.0;
 #[derive(Debug, Clone)]
 pub struct Strikes {
     score: Vec<f64>,
+    /// Per robot (the last entry the robot's own): the running mean of its deviation from
+    /// the fit and the tick it was last updated ([`Strikes::track`]).
+    level: Vec<(f64, u64)>,
+    /// This tick's deviations less their robot's running mean, if [`Strikes::track`] ran.
+    change: Vec<f64>,
+    tracked: bool,
     r: Vec<f64>,
     sorted: Vec<f64>,
     out: Vec<u32>,
@@ -451,6 +467,9 @@ impl Default for Strikes {
     fn default() -> Self {
         Self {
             score: vec![0.0; MAX_ROBOTS],
+            level: vec![(0.0, u64::MAX); MAX_ROBOTS + 1],
+            change: Vec::with_capacity(MAX_ROBOTS + 1),
+            tracked: false,
             r: vec![0.0; MAX_ROBOTS + 1],
             sorted: Vec::with_capacity(MAX_ROBOTS + 1),
             out: Vec::with_capacity(MAX_ROBOTS + 1),
@@ -469,7 +488,36 @@ impl Strikes {
     /// every neighbour's reading against the fit of the rest (weight `alpha` ∈ (0, 1]), then
     /// clears `keep` of the `f` neighbours with the worst score instead. With fewer readings
     /// everything is kept.
+    /// Follows each robot's deviation from the running fit (`deviations`, of robots `ids`,
+    /// `u32::MAX` the robot's own, [`QuadFit::deviations`]) at tick `tick`: its running mean,
+    /// weight `beta`, restarted after a gap of [`SILENT_AFTER_TICKS`], stands for its level,
+    /// and what the deviation holds beyond it is kept for [`trim`](Self::trim). An honest
+    /// robot's level stays put; a liar's moves as the field under it changes and its lie
+    /// does not.
+    pub fn track(&mut self, ids: &[u32], deviations: &[f64], tick: u64, beta: f64) {
+        self.change.clear();
+        for (&id, &d) in ids.iter().zip(deviations) {
+            let slot = if id == u32::MAX {
+                MAX_ROBOTS
+            } else {
+                id as usize
+            };
+            let Some((level, at)) = self.level.get_mut(slot) else {
+                self.change.push(0.0);
+                continue;
+            };
+            if *at == u64::MAX || tick.saturating_sub(*at) > SILENT_AFTER_TICKS {
+                *level = d;
+            }
+            *level += beta * (d - *level);
+            *at = tick;
+            self.change.push(d - *level);
+        }
+        self.tracked = self.change.len() == ids.len();
+    }
+
     pub fn trim(&mut self, pts: &[[f64; 3]], ids: &[u32], keep: &mut [bool], f: usize, alpha: f64) {
+        let tracked = std::mem::take(&mut self.tracked);
         keep.iter_mut().for_each(|k| *k = true);
         let n = pts.len().min(self.r.len());
         if f == 0 || n < 3 + f {
@@ -480,8 +528,24 @@ impl Strikes {
         trim(&pts[..n], &mut keep[..n], f, 0, &mut self.r[..n]);
         let fitted = residuals(&pts[..n], &keep[..n], &mut self.r[..n]);
         keep.iter_mut().for_each(|k| *k = true);
-        if !fitted {
-            return;
+        let exact = !fitted;
+        if exact {
+            // With exactly 3 + F readings what is left after the drop is determined exactly
+            // (a plane through three), and one tick cannot tell which reading is wrong: every
+            // standardised residual of four readings against a plane is the same. The running
+            // fit can, from the readings over time: how far each one lies from it, less the
+            // median.
+            if !tracked || self.change.len() < n {
+                return;
+            }
+            let d = &self.change;
+            self.sorted.clear();
+            self.sorted.extend_from_slice(&d[..n]);
+            let (_, med, _) = self.sorted.select_nth_unstable_by(n / 2, f64::total_cmp);
+            let med = *med;
+            for k in 0..n {
+                self.r[k] = (d[k] - med).abs();
+            }
         }
         // The median squared residual: the scale of an honest misfit this tick.
         self.sorted.clear();
@@ -497,7 +561,7 @@ impl Strikes {
         }
         // Those dropped last tick stay dropped unless another scores clearly worse.
         for k in 1..n {
-            if self.out.contains(&ids[k]) {
+            if !exact && self.out.contains(&ids[k]) {
                 keep[k] = false;
             }
         }
@@ -510,6 +574,19 @@ impl Strikes {
             });
             let Some(w) = worst_in else { break };
             if dropped < f {
+                // Told by the running fit alone, a robot is dropped only where it stands out:
+                // from the next worst, and from what an honest robot scores. Otherwise an
+                // honest robot would be, every tick.
+                if exact {
+                    let next = (1..n)
+                        .filter(|&k| keep[k] && k != w)
+                        .map(|k| self.score(ids[k]))
+                        .fold(0.0, f64::max);
+                    let sw = self.score(ids[w]);
+                    if sw <= EXACT_MIN_SCORE || sw <= MISFIT_HYSTERESIS * next {
+                        break;
+                    }
+                }
                 keep[w] = false;
                 continue;
             }
@@ -860,6 +937,33 @@ impl QuadFit {
             (s.y[0] - fit) / (s.m[0][0] + OFFSET_PRIOR_READINGS)
         });
         level + theta[KAPPA] * cs + theta[KAPPA + 1] * sn
+    }
+
+    /// What each reading `pts` ([x, y, z]) with headings `headings` holds beyond the fit:
+    /// its value less the heading term and the model there (so its robot's level and its
+    /// noise), written to `out`. `false` without a settled fit ([`MIN_FIT_DOF`]).
+    pub fn deviations(&self, pts: &[[f64; 3]], headings: &[f64], out: &mut Vec<f64>) -> bool {
+        let Some(o) = self.origin else {
+            return false;
+        };
+        let Some(fitted) = self.fitted() else {
+            return false;
+        };
+        let fit = &fitted.chosen;
+        if fit.dof < MIN_FIT_DOF {
+            return false;
+        }
+        let q = quad(o, &fit.theta);
+        out.clear();
+        for (p, &h) in pts.iter().zip(headings) {
+            if out.len() == out.capacity() {
+                break;
+            }
+            let (sn, cs) = h.sin_cos();
+            let kappa = fit.theta[KAPPA] * cs + fit.theta[KAPPA + 1] * sn;
+            out.push(p[2] - kappa - q.at([p[0], p[1]]));
+        }
+        out.len() == pts.len()
     }
 
     /// How badly the fit predicts simultaneous readings `pts` ([x, y, z]) of different robots
@@ -1481,6 +1585,7 @@ pub struct Gradient {
     ids: Vec<u32>,
     headings: Vec<f64>,
     corrected: Vec<[f64; 3]>,
+    deviations: Vec<f64>,
     scratch: Vec<f64>,
     pairs: Vec<[f64; 2]>,
     noise: NoiseLevel,
@@ -1525,6 +1630,7 @@ impl Gradient {
             ids: Vec::with_capacity(MAX_ROBOTS + 1),
             headings: Vec::with_capacity(MAX_ROBOTS + 1),
             corrected: Vec::with_capacity(MAX_ROBOTS + 1),
+            deviations: Vec::with_capacity(MAX_ROBOTS + 1),
             scratch: Vec::with_capacity(MAX_ROBOTS + 1),
             pairs: Vec::with_capacity(MAX_ROBOTS + 1),
             noise: NoiseLevel::default(),
@@ -1628,6 +1734,15 @@ impl Controller for Gradient {
             }
         }
         let alpha = (sense.dt_s / MISFIT_TAU_S).clamp(0.0, 1.0);
+        if self.f > 0
+            && self
+                .fit
+                .deviations(&self.pts, &self.headings, &mut self.deviations)
+        {
+            let beta = (sense.dt_s / LEVEL_TAU_S).clamp(0.0, 1.0);
+            self.strikes
+                .track(&self.ids, &self.deviations, sense.tick, beta);
+        }
         self.strikes
             .trim(&self.corrected, &self.ids, &mut self.keep, self.f, alpha);
         self.plane = fit_plane(&self.corrected, &self.keep);
@@ -2102,6 +2217,62 @@ mod tests {
         let pts = vec![[0.0, 0.0, 1.0]; 7];
         strikes.trim(&pts, &ids, &mut keep, 0, 0.1);
         assert!(keep.iter().all(|k| *k));
+    }
+
+    #[test]
+    fn with_three_plus_f_readings_the_running_fit_tells_the_liar() {
+        // Four robots closing in on a peak, robot 2 always reporting the peak value: one tick's
+        // four readings cannot tell it (against a plane, every standardised residual of four
+        // readings is the same), what each reading holds beyond the running fit over time can.
+        let f = |x: f64, y: f64| 10.0 - x * x - y * y;
+        let ids = [u32::MAX, 1, 2, 3];
+        for liar in [Some(2usize), None] {
+            let mut strikes = Strikes::default();
+            let mut keep = [true; 4];
+            let mut kept_all = 0;
+            for k in 0..1500 {
+                let t = k as f64 * 0.01;
+                let mut pts = [[0.0; 3]; 4];
+                let mut dev = [0.0; 4];
+                for (i, p) in pts.iter_mut().enumerate() {
+                    let a = i as f64 * 1.6 + 0.3;
+                    let r = 1.5 * (-t / 3.0).exp() + 0.15 + 0.04 * i as f64;
+                    let (x, y) = (r * a.cos(), r * a.sin());
+                    let noise = 0.02 * ipc_types::rng::normal(1, 77, i as u64, k, 0);
+                    let z = if liar == Some(i) {
+                        10.0
+                    } else {
+                        f(x, y) + noise
+                    };
+                    *p = [x, y, z];
+                    // The fit knows the field (and a level of 0.5 for every robot).
+                    dev[i] = z - f(x, y) + 0.5;
+                }
+                strikes.track(&ids, &dev, k, 0.01 / LEVEL_TAU_S);
+                strikes.trim(&pts, &ids, &mut keep, 1, 0.01 / MISFIT_TAU_S);
+                assert!(keep[0]);
+                kept_all += keep.iter().all(|k| *k) as usize;
+                if k >= 300 {
+                    match liar {
+                        Some(l) => assert!(!keep[l] && keep.iter().filter(|k| !**k).count() == 1),
+                        None => assert!(keep.iter().all(|k| *k), "tick {k}: {keep:?}"),
+                    }
+                }
+            }
+            if liar.is_none() {
+                assert_eq!(kept_all, 1500);
+            }
+            // Without a fit to compare with, nothing can be told and nothing is dropped.
+            let mut untracked = Strikes::default();
+            let pts = [
+                [0.0, 0.0, 1.0],
+                [1.0, 0.0, 2.0],
+                [0.0, 1.0, 3.0],
+                [1.0, 1.0, 9.0],
+            ];
+            untracked.trim(&pts, &ids, &mut keep, 1, 1.0);
+            assert!(keep.iter().all(|k| *k));
+        }
     }
 
     fn params(robots: u32) -> Params {

@@ -116,7 +116,12 @@ pub fn run(scenario: &Scenario, liar: Option<u32>) -> RunResult {
     let source = field.source;
     let dist = |p: [f64; 3]| (p[0] - source[0]).hypot(p[1] - source[1]);
     let goal = s.goal.radius_m;
-    let lie = lie::fixed([2.0, -2.0], field.peak_value());
+    // The lie of scripts/results.sh is light 10.0; by default the testbed's is the peak value.
+    let light_lie = std::env::var("FLEET_TESTBED_LIE_LIGHT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| field.peak_value());
+    let lie = lie::fixed([2.0, -2.0], light_lie);
 
     let mut pose: Vec<[f64; 3]> = starts.iter().map(|st| st.pose).collect();
     let r0 = pose.iter().map(|p| dist(*p)).fold(0.0, f64::max);
@@ -578,7 +583,8 @@ mod tests {
 
     /// `FLEET_TESTBED_FILE="a.toml b.toml"` with `FLEET_TESTBED_KIND` (nm-ssc | gradient) and
     /// `FLEET_TESTBED_SEEDS` (default 8) prints a sweep of each file; `FLEET_TESTBED_SEED=N`
-    /// runs that seed only (with `FLEET_TESTBED_TRACE` to trace it).
+    /// runs that seed only (with `FLEET_TESTBED_TRACE` to trace it); `FLEET_TESTBED_LIAR=K`
+    /// makes robot K lie ([`lie::fixed`]).
     #[test]
     fn files() {
         let Ok(files) = std::env::var("FLEET_TESTBED_FILE") else {
@@ -595,17 +601,20 @@ mod tests {
         let one: Option<u64> = std::env::var("FLEET_TESTBED_SEED")
             .ok()
             .and_then(|v| v.parse().ok());
+        let liar: Option<u32> = std::env::var("FLEET_TESTBED_LIAR")
+            .ok()
+            .and_then(|v| v.parse().ok());
         for path in files.split_whitespace() {
             let s = from_file(path, kind);
             match one {
                 Some(seed) => {
                     let mut s = s;
                     s.seed = seed;
-                    eprintln!("{path} seed {seed}: {:?}", run(&s, None));
+                    eprintln!("{path} seed {seed}: {:?}", run(&s, liar));
                 }
                 None => show(
                     &format!("{} {path}", kind.as_str()),
-                    &sweep(&s, 1..=n, None),
+                    &sweep(&s, 1..=n, liar),
                 ),
             }
         }
