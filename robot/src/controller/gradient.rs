@@ -458,6 +458,8 @@ pub struct Strikes {
     /// This tick's deviations less their robot's running mean, if [`Strikes::track`] ran.
     change: Vec<f64>,
     tracked: bool,
+    /// Whether the last trim told by the running fit alone.
+    exact: bool,
     r: Vec<f64>,
     sorted: Vec<f64>,
     out: Vec<u32>,
@@ -470,6 +472,7 @@ impl Default for Strikes {
             level: vec![(0.0, u64::MAX); MAX_ROBOTS + 1],
             change: Vec::with_capacity(MAX_ROBOTS + 1),
             tracked: false,
+            exact: false,
             r: vec![0.0; MAX_ROBOTS + 1],
             sorted: Vec::with_capacity(MAX_ROBOTS + 1),
             out: Vec::with_capacity(MAX_ROBOTS + 1),
@@ -483,11 +486,12 @@ impl Strikes {
         self.score.get(id as usize).copied().unwrap_or(0.0)
     }
 
-    /// Trims the readings `pts` of robots `ids` (index 0 is the robot's own, never trimmed):
-    /// with at least 3 + `f` readings, drops this tick's `f` worst readings ([`trim`]), scores
-    /// every neighbour's reading against the fit of the rest (weight `alpha` ∈ (0, 1]), then
-    /// clears `keep` of the `f` neighbours with the worst score instead. With fewer readings
-    /// everything is kept.
+    /// Whether the last [`trim`](Self::trim) was told by the running fit alone, where a
+    /// robot is dropped only on strong evidence.
+    pub fn exact(&self) -> bool {
+        self.exact
+    }
+
     /// Follows each robot's deviation from the running fit (`deviations`, of robots `ids`,
     /// `u32::MAX` the robot's own, [`QuadFit::deviations`]) at tick `tick`: its running mean,
     /// weight `beta`, restarted after a gap of [`SILENT_AFTER_TICKS`], stands for its level,
@@ -516,11 +520,19 @@ impl Strikes {
         self.tracked = self.change.len() == ids.len();
     }
 
+    /// Trims the readings `pts` of robots `ids` (index 0 is the robot's own, never trimmed):
+    /// with at least 4 + `f` readings, drops this tick's `f` worst readings ([`trim`]), scores
+    /// every neighbour's reading against the fit of the rest (weight `alpha` ∈ (0, 1]), then
+    /// clears `keep` of the `f` neighbours with the worst score instead. With 2 + `f` or
+    /// 3 + `f` readings, where one tick cannot tell, the scores come from what
+    /// [`track`](Self::track) kept this tick, and a robot is dropped only where it stands out
+    /// ([`EXACT_MIN_SCORE`]); without it, and with fewer readings, everything is kept.
     pub fn trim(&mut self, pts: &[[f64; 3]], ids: &[u32], keep: &mut [bool], f: usize, alpha: f64) {
         let tracked = std::mem::take(&mut self.tracked);
+        self.exact = false;
         keep.iter_mut().for_each(|k| *k = true);
         let n = pts.len().min(self.r.len());
-        if f == 0 || n < 3 + f {
+        if f == 0 || n < 2 + f || (n < 3 + f && !tracked) {
             return;
         }
         // Against the fit without this tick's worst readings, a lie shows at its full size,
@@ -546,6 +558,7 @@ impl Strikes {
             for k in 0..n {
                 self.r[k] = (d[k] - med).abs();
             }
+            self.exact = true;
         }
         // The median squared residual: the scale of an honest misfit this tick.
         self.sorted.clear();
@@ -749,6 +762,18 @@ impl QuadFit {
                 *v *= f;
             }
             s.zz *= f;
+        }
+    }
+
+    /// Forgets everything the robot in `slot` has said.
+    pub fn forget(&mut self, slot: usize) {
+        let Some(s) = self.slots.get_mut(slot) else {
+            return;
+        };
+        if let Some(i) = self.active.iter().position(|&k| k == slot) {
+            self.active.remove(i);
+            *s = Slot::default();
+            self.cache.take();
         }
     }
 
@@ -1746,6 +1771,14 @@ impl Controller for Gradient {
         self.strikes
             .trim(&self.corrected, &self.ids, &mut self.keep, self.f, alpha);
         self.plane = fit_plane(&self.corrected, &self.keep);
+        // A robot found out by the running fit is forgotten with all it said before.
+        if self.strikes.exact() {
+            for k in 1..self.pts.len() {
+                if !self.keep[k] {
+                    self.fit.forget(self.ids[k] as usize);
+                }
+            }
+        }
         // The slope where the robot is: the plane through the readings weighted by their
         // nearness, on the scale of the third-nearest neighbour (a team spread round a peak
         // has no slope as a whole, but each of its robots has one).
