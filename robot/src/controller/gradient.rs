@@ -4,13 +4,14 @@
 //!
 //! Each tick the robot pairs its own reading with the readings its neighbours reported for
 //! the same tick and fits a plane, ĝ = (Σ r rᵀ)⁻¹ Σ r (z − z̄), r the offsets from the group
-//! centre. With `resilience_f = F` and at least 3 + F readings it first drops F neighbour
+//! centre. With `resilience_f = F` and at least 4 + F readings it first drops F neighbour
 //! readings — those whose readings have misfitted the others' worst over the last tens of
 //! seconds ([`Strikes`]; each tick's misfit is the standardised residual against a plane, or
-//! with six readings or more an isotropic quadratic, which a smooth peak is locally; with
-//! exactly 3 + F readings, where one tick's residuals are all alike, how far each reading's
-//! deviation from the running fit has moved from that robot's usual one) — and refits; with
-//! fewer readings nothing can be told apart and all are used. The kept readings
+//! with six readings or more an isotropic quadratic, which a smooth peak is locally) — and
+//! refits. With 2 + F or 3 + F readings, where one tick's residuals cannot tell, the misfit
+//! is how far each reading's deviation from the running fit has moved from that robot's
+//! usual one, and a robot is dropped (and forgotten by the running fit) only where it stands
+//! out; with fewer readings nothing can be told apart and all are used. The kept readings
 //! also feed a running fit of an isotropic quadratic ([`QuadFit`]: one level per robot for
 //! the sensors' offsets, a heading term for the detector's baseline, forgetting with travel
 //! over `fit_memory_m`); where it has a well-determined peak, that peak is the robot's own
