@@ -8,7 +8,7 @@
 //! readings — those whose readings have misfitted the others' worst over the last tens of
 //! seconds ([`Strikes`]; each tick's misfit is the standardised residual against a plane, or
 //! with six readings or more an isotropic quadratic, which a smooth peak is locally) — and
-//! refits. With 2 + F or 3 + F readings, where one tick's residuals cannot tell, the misfit
+//! refits. With 3 + F readings, where one tick's residuals cannot tell, the misfit
 //! is how far each reading's deviation from the running fit has moved from that robot's
 //! usual one, and a robot is dropped (and forgotten by the running fit) only where it stands
 //! out; with fewer readings nothing can be told apart and all are used. The kept readings
@@ -524,16 +524,17 @@ impl Strikes {
     /// Trims the readings `pts` of robots `ids` (index 0 is the robot's own, never trimmed):
     /// with at least 4 + `f` readings, drops this tick's `f` worst readings ([`trim`]), scores
     /// every neighbour's reading against the fit of the rest (weight `alpha` ∈ (0, 1]), then
-    /// clears `keep` of the `f` neighbours with the worst score instead. With 2 + `f` or
-    /// 3 + `f` readings, where one tick cannot tell, the scores come from what
-    /// [`track`](Self::track) kept this tick, and a robot is dropped only where it stands out
-    /// ([`EXACT_MIN_SCORE`]); without it, and with fewer readings, everything is kept.
+    /// clears `keep` of the `f` neighbours with the worst score instead. With 3 + `f`
+    /// readings, where one tick cannot tell, the scores come from what [`track`](Self::track)
+    /// kept this tick, and a robot is dropped only where it stands out ([`EXACT_MIN_SCORE`]);
+    /// without it, and with fewer readings (SPEC §4: no resilience is possible then),
+    /// everything is kept.
     pub fn trim(&mut self, pts: &[[f64; 3]], ids: &[u32], keep: &mut [bool], f: usize, alpha: f64) {
         let tracked = std::mem::take(&mut self.tracked);
         self.exact = false;
         keep.iter_mut().for_each(|k| *k = true);
         let n = pts.len().min(self.r.len());
-        if f == 0 || n < 2 + f || (n < 3 + f && !tracked) {
+        if f == 0 || n < 3 + f {
             return;
         }
         // Against the fit without this tick's worst readings, a lie shows at its full size,
