@@ -459,6 +459,8 @@ pub struct Strikes {
     /// This tick's deviations less their robot's running mean, if [`Strikes::track`] ran.
     change: Vec<f64>,
     tracked: bool,
+    /// The misfit scores of [`Strikes::trim_by_level`], kept apart from `score`.
+    level_score: Vec<f64>,
     /// Whether the last trim told by the running fit alone.
     exact: bool,
     r: Vec<f64>,
@@ -473,6 +475,7 @@ impl Default for Strikes {
             level: vec![(0.0, u64::MAX); MAX_ROBOTS + 1],
             change: Vec::with_capacity(MAX_ROBOTS + 1),
             tracked: false,
+            level_score: vec![0.0; MAX_ROBOTS],
             exact: false,
             r: vec![0.0; MAX_ROBOTS + 1],
             sorted: Vec::with_capacity(MAX_ROBOTS + 1),
@@ -485,6 +488,42 @@ impl Strikes {
     /// The misfit score of robot `id`.
     pub fn score(&self, id: u32) -> f64 {
         self.score.get(id as usize).copied().unwrap_or(0.0)
+    }
+
+    /// The trim of 3 + F readings by this tick's misfits `self.r` against the running fit
+    /// ([`track`](Self::track)), scored apart from the others ([`Strikes::level_score`]) so
+    /// that a robot heard now by three, now by more, is judged on each scale by its own: a
+    /// robot is dropped only where it stands out, from the next worst and from what an honest
+    /// robot scores. Otherwise an honest robot would be, every tick.
+    fn trim_by_level(&mut self, ids: &[u32], keep: &mut [bool], n: usize, f: usize, alpha: f64) {
+        self.sorted.clear();
+        self.sorted.extend_from_slice(&self.r[..n]);
+        let (_, med, _) = self.sorted.select_nth_unstable_by(n / 2, f64::total_cmp);
+        let scale = (*med * *med).max(1e-12);
+        for k in 1..n {
+            if let Some(sc) = self.level_score.get_mut(ids[k] as usize) {
+                let x = (self.r[k] * self.r[k] / scale).min(MISFIT_CAP);
+                *sc += alpha * (x - *sc);
+            }
+        }
+        let score = |id: u32| self.level_score.get(id as usize).copied().unwrap_or(0.0);
+        for _ in 0..f {
+            let Some(w) = (1..n)
+                .filter(|&k| keep[k])
+                .max_by(|&a, &b| score(ids[a]).total_cmp(&score(ids[b])).then(b.cmp(&a)))
+            else {
+                break;
+            };
+            let next = (1..n)
+                .filter(|&k| keep[k] && k != w)
+                .map(|k| score(ids[k]))
+                .fold(0.0, f64::max);
+            let sw = score(ids[w]);
+            if sw <= EXACT_MIN_SCORE || sw <= MISFIT_HYSTERESIS * next {
+                break;
+            }
+            keep[w] = false;
+        }
     }
 
     /// Whether the last [`trim`](Self::trim) was told by the running fit alone, where a
@@ -542,8 +581,7 @@ impl Strikes {
         trim(&pts[..n], &mut keep[..n], f, 0, &mut self.r[..n]);
         let fitted = residuals(&pts[..n], &keep[..n], &mut self.r[..n]);
         keep.iter_mut().for_each(|k| *k = true);
-        let exact = !fitted;
-        if exact {
+        if !fitted {
             // With exactly 3 + F readings what is left after the drop is determined exactly
             // (a plane through three), and one tick cannot tell which reading is wrong: every
             // standardised residual of four readings against a plane is the same. The running
@@ -561,6 +599,8 @@ impl Strikes {
                 self.r[k] = (d[k] - med).abs();
             }
             self.exact = true;
+            self.trim_by_level(ids, keep, n, f, alpha);
+            return;
         }
         // The median squared residual: the scale of an honest misfit this tick.
         self.sorted.clear();
@@ -576,7 +616,7 @@ impl Strikes {
         }
         // Those dropped last tick stay dropped unless another scores clearly worse.
         for k in 1..n {
-            if !exact && self.out.contains(&ids[k]) {
+            if self.out.contains(&ids[k]) {
                 keep[k] = false;
             }
         }
@@ -589,19 +629,6 @@ impl Strikes {
             });
             let Some(w) = worst_in else { break };
             if dropped < f {
-                // Told by the running fit alone, a robot is dropped only where it stands out:
-                // from the next worst, and from what an honest robot scores. Otherwise an
-                // honest robot would be, every tick.
-                if exact {
-                    let next = (1..n)
-                        .filter(|&k| keep[k] && k != w)
-                        .map(|k| self.score(ids[k]))
-                        .fold(0.0, f64::max);
-                    let sw = self.score(ids[w]);
-                    if sw <= EXACT_MIN_SCORE || sw <= MISFIT_HYSTERESIS * next {
-                        break;
-                    }
-                }
                 keep[w] = false;
                 continue;
             }
