@@ -66,8 +66,13 @@ pub struct RunResult {
 }
 
 /// Runs `scenario` (its controller, seed and noise) with robot `liar`, if any, lying
-/// `fixed` about [2, −2] and light 10 (the field's peak).
+/// `fixed` about [2, −2] and the field's peak light (or `FLEET_TESTBED_LIE_LIGHT`).
 pub fn run(scenario: &Scenario, liar: Option<u32>) -> RunResult {
+    run_lying(scenario, liar, None)
+}
+
+/// [`run`], the liar telling light `light` where given.
+pub fn run_lying(scenario: &Scenario, liar: Option<u32>, light: Option<f64>) -> RunResult {
     let s = scenario.resolved();
     let starts = s.start_states().expect("the starts can be drawn");
     let n = starts.len();
@@ -117,9 +122,12 @@ pub fn run(scenario: &Scenario, liar: Option<u32>) -> RunResult {
     let dist = |p: [f64; 3]| (p[0] - source[0]).hypot(p[1] - source[1]);
     let goal = s.goal.radius_m;
     // The lie of scripts/results.sh is light 10.0; by default the testbed's is the peak value.
-    let light_lie = std::env::var("FLEET_TESTBED_LIE_LIGHT")
-        .ok()
-        .and_then(|v| v.parse().ok())
+    let light_lie = light
+        .or_else(|| {
+            std::env::var("FLEET_TESTBED_LIE_LIGHT")
+                .ok()
+                .and_then(|v| v.parse().ok())
+        })
         .unwrap_or_else(|| field.peak_value());
     let lie = lie::fixed([2.0, -2.0], light_lie);
 
@@ -285,6 +293,16 @@ impl Sweep {
 
 /// Runs `base` for every seed of `seeds`.
 pub fn sweep(base: &Scenario, seeds: impl Iterator<Item = u64>, liar: Option<u32>) -> Sweep {
+    sweep_lying(base, seeds, liar, None)
+}
+
+/// [`sweep`], the liar telling light `light` where given ([`run_lying`]).
+pub fn sweep_lying(
+    base: &Scenario,
+    seeds: impl Iterator<Item = u64>,
+    liar: Option<u32>,
+    light: Option<f64>,
+) -> Sweep {
     let mut times = Vec::new();
     let mut out = Sweep {
         runs: 0,
@@ -299,7 +317,7 @@ pub fn sweep(base: &Scenario, seeds: impl Iterator<Item = u64>, liar: Option<u32
     for seed in seeds {
         let mut s = base.clone();
         s.seed = seed;
-        let r = run(&s, liar);
+        let r = run_lying(&s, liar, light);
         out.runs += 1;
         out.min_pair = out.min_pair.min(r.min_pair);
         out.contacts += r.contacts;
@@ -446,6 +464,28 @@ mod tests {
 
     /// gradient's way round the map (`route.rs`): behind a long wall, without it, no run of
     /// these reached the source in the fleet (docs/results.md).
+    #[test]
+    fn gradient_tells_a_liar_among_four_that_all_hear_each_other() {
+        // Four readings a tick, 3 + F: one tick's residuals cannot tell the liar (robot 2,
+        // light 10 as in scripts/results.sh), the running fit can. Before it did, seeds 1..10
+        // gave 1 success of 10.
+        let path = format!(
+            "{}/../scenarios/corner-lamp-4.toml",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        let s = from_file(&path, ControllerKind::Gradient);
+        let resilient = sweep_lying(&s, 1..=10, Some(2), Some(10.0));
+        assert_safe("gradient corner-lamp-4 liar F=1", &resilient);
+        assert!(resilient.success_rate() >= 0.6, "{resilient:?}");
+        let mut naive = s.clone();
+        naive.controller.resilience_f = 0;
+        let naive = sweep_lying(&naive, 1..=10, Some(2), Some(10.0));
+        assert!(
+            naive.success_rate() <= resilient.success_rate() - 0.5,
+            "F=1 {resilient:?}\nF=0 {naive:?}"
+        );
+    }
+
     #[test]
     fn gradient_goes_round_long_walls_without_contacts() {
         for file in ["wall-lamp-5", "dark-quad-6"] {
