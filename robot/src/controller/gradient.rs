@@ -484,6 +484,24 @@ impl Default for Strikes {
     }
 }
 
+/// Adds this tick's misfits `r` of robots `ids` (index 0, the robot's own, not scored) to
+/// their `scores`, weight `alpha`: each squared over the median squared misfit, the scale of
+/// an honest misfit this tick, and capped, so that one tick's bad geometry cannot brand a
+/// robot for long. `sorted` is scratch.
+fn score_misfits(r: &[f64], ids: &[u32], sorted: &mut Vec<f64>, scores: &mut [f64], alpha: f64) {
+    let n = r.len();
+    sorted.clear();
+    sorted.extend_from_slice(r);
+    let (_, med, _) = sorted.select_nth_unstable_by(n / 2, f64::total_cmp);
+    let scale = (*med * *med).max(1e-12);
+    for k in 1..n {
+        if let Some(sc) = scores.get_mut(ids[k] as usize) {
+            let x = (r[k] * r[k] / scale).min(MISFIT_CAP);
+            *sc += alpha * (x - *sc);
+        }
+    }
+}
+
 impl Strikes {
     /// The misfit score of robot `id`.
     pub fn score(&self, id: u32) -> f64 {
@@ -496,16 +514,13 @@ impl Strikes {
     /// robot is dropped only where it stands out, from the next worst and from what an honest
     /// robot scores. Otherwise an honest robot would be, every tick.
     fn trim_by_level(&mut self, ids: &[u32], keep: &mut [bool], n: usize, f: usize, alpha: f64) {
-        self.sorted.clear();
-        self.sorted.extend_from_slice(&self.r[..n]);
-        let (_, med, _) = self.sorted.select_nth_unstable_by(n / 2, f64::total_cmp);
-        let scale = (*med * *med).max(1e-12);
-        for k in 1..n {
-            if let Some(sc) = self.level_score.get_mut(ids[k] as usize) {
-                let x = (self.r[k] * self.r[k] / scale).min(MISFIT_CAP);
-                *sc += alpha * (x - *sc);
-            }
-        }
+        score_misfits(
+            &self.r[..n],
+            ids,
+            &mut self.sorted,
+            &mut self.level_score,
+            alpha,
+        );
         let score = |id: u32| self.level_score.get(id as usize).copied().unwrap_or(0.0);
         for _ in 0..f {
             let Some(w) = (1..n)
@@ -602,18 +617,7 @@ impl Strikes {
             self.trim_by_level(ids, keep, n, f, alpha);
             return;
         }
-        // The median squared residual: the scale of an honest misfit this tick.
-        self.sorted.clear();
-        self.sorted.extend_from_slice(&self.r[..n]);
-        let (_, med, _) = self.sorted.select_nth_unstable_by(n / 2, f64::total_cmp);
-        let scale = (*med * *med).max(1e-12);
-        for k in 1..n {
-            if let Some(sc) = self.score.get_mut(ids[k] as usize) {
-                // Capped, so that one tick's bad geometry cannot brand a robot for long.
-                let x = (self.r[k] * self.r[k] / scale).min(MISFIT_CAP);
-                *sc += alpha * (x - *sc);
-            }
-        }
+        score_misfits(&self.r[..n], ids, &mut self.sorted, &mut self.score, alpha);
         // Those dropped last tick stay dropped unless another scores clearly worse.
         for k in 1..n {
             if self.out.contains(&ids[k]) {
