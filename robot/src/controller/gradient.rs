@@ -599,9 +599,10 @@ impl Strikes {
         if !fitted {
             // With exactly 3 + F readings what is left after the drop is determined exactly
             // (a plane through three), and one tick cannot tell which reading is wrong: every
-            // standardised residual of four readings against a plane is the same. The running
-            // fit can, from the readings over time: how far each one lies from it, less the
-            // median.
+            // standardised residual of four readings against a plane is the same (so it is
+            // where the readings' geometry determines no fit). The running fit can, from the
+            // readings over time: how far each one's deviation from it has moved from its
+            // robot's usual one, less the tick's median.
             if !tracked || self.change.len() < n {
                 return;
             }
