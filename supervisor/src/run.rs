@@ -799,7 +799,11 @@ impl Session<'_> {
         let n = self.robots.len() as u64;
         // Generous: starting hundreds of processes on two cores takes a while (256 robots in
         // `range` took more than 81 s to connect on a loaded 2-vCPU machine, docs/benchmarks.md).
-        let connect_timeout = Duration::from_secs(30) + Duration::from_millis(500 * n);
+        // Robots on other hosts connect through the tunnel, whose discovery is slower again: a
+        // two-host paper-7 that connects in 0.5–1.6 s alone did not within 33 s while the
+        // whole test suite ran on two cores.
+        let remote = if self.hosts.is_empty() { 0 } else { 60 };
+        let connect_timeout = Duration::from_secs(30 + remote) + Duration::from_millis(500 * n);
         let mut last_resend = Instant::now();
         loop {
             services::wait_for_notification(&self.ports.wake, Duration::from_millis(10));
