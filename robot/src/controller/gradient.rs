@@ -461,8 +461,6 @@ pub struct Strikes {
     tracked: bool,
     /// The misfit scores of [`Strikes::trim_by_level`], kept apart from `score`.
     level_score: Vec<f64>,
-    /// Whether the last trim told by the running fit alone.
-    exact: bool,
     r: Vec<f64>,
     sorted: Vec<f64>,
     out: Vec<u32>,
@@ -476,7 +474,6 @@ impl Default for Strikes {
             change: Vec::with_capacity(MAX_ROBOTS + 1),
             tracked: false,
             level_score: vec![0.0; MAX_ROBOTS],
-            exact: false,
             r: vec![0.0; MAX_ROBOTS + 1],
             sorted: Vec::with_capacity(MAX_ROBOTS + 1),
             out: Vec::with_capacity(MAX_ROBOTS + 1),
@@ -541,12 +538,6 @@ impl Strikes {
         }
     }
 
-    /// Whether the last [`trim`](Self::trim) was told by the running fit alone, where a
-    /// robot is dropped only on strong evidence.
-    pub fn exact(&self) -> bool {
-        self.exact
-    }
-
     /// Follows each robot's deviation from the running fit (`deviations`, of robots `ids`,
     /// `u32::MAX` the robot's own, [`QuadFit::deviations`]) at tick `tick`: its running mean,
     /// weight `beta`, restarted after a gap of [`SILENT_AFTER_TICKS`], stands for its level,
@@ -582,19 +573,29 @@ impl Strikes {
     /// readings, where one tick cannot tell, the scores come from what [`track`](Self::track)
     /// kept this tick, and a robot is dropped only where it stands out ([`EXACT_MIN_SCORE`]);
     /// without it, and with fewer readings (SPEC §4: no resilience is possible then),
-    /// everything is kept.
-    pub fn trim(&mut self, pts: &[[f64; 3]], ids: &[u32], keep: &mut [bool], f: usize, alpha: f64) {
+    /// everything is kept. Returns whether the running fit told (and so whether a robot
+    /// dropped was found out on strong evidence).
+    pub fn trim(
+        &mut self,
+        pts: &[[f64; 3]],
+        ids: &[u32],
+        keep: &mut [bool],
+        f: usize,
+        alpha: f64,
+    ) -> bool {
         let tracked = std::mem::take(&mut self.tracked);
-        self.exact = false;
         keep.iter_mut().for_each(|k| *k = true);
         let n = pts.len().min(self.r.len());
         if f == 0 || n < 3 + f {
-            return;
+            return false;
         }
         // Against the fit without this tick's worst readings, a lie shows at its full size,
-        // and the honest readings are not blurred by it.
-        trim(&pts[..n], &mut keep[..n], f, 0, &mut self.r[..n]);
-        let fitted = residuals(&pts[..n], &keep[..n], &mut self.r[..n]);
+        // and the honest readings are not blurred by it. With 3 + F readings the three left
+        // determine no residuals, so that is not tried.
+        let fitted = n > 3 + f && {
+            trim(&pts[..n], &mut keep[..n], f, 0, &mut self.r[..n]);
+            residuals(&pts[..n], &keep[..n], &mut self.r[..n])
+        };
         keep.iter_mut().for_each(|k| *k = true);
         if !fitted {
             // With exactly 3 + F readings what is left after the drop is determined exactly
@@ -604,7 +605,7 @@ impl Strikes {
             // readings over time: how far each one's deviation from it has moved from its
             // robot's usual one, less the tick's median.
             if !tracked || self.change.len() < n {
-                return;
+                return false;
             }
             let d = &self.change;
             self.sorted.clear();
@@ -614,9 +615,8 @@ impl Strikes {
             for k in 0..n {
                 self.r[k] = (d[k] - med).abs();
             }
-            self.exact = true;
             self.trim_by_level(ids, keep, n, f, alpha);
-            return;
+            return true;
         }
         score_misfits(&self.r[..n], ids, &mut self.sorted, &mut self.score, alpha);
         // Those dropped last tick stay dropped unless another scores clearly worse.
@@ -651,6 +651,7 @@ impl Strikes {
         self.out.clear();
         self.out
             .extend((1..n).filter(|&k| !keep[k]).map(|k| ids[k]));
+        false
     }
 }
 
@@ -702,6 +703,13 @@ const NF: usize = 8;
 
 /// Index of the heading term's first feature in a [`QuadFit`].
 const KAPPA: usize = 6;
+
+/// What the heading term κ of fit `theta` adds to a reading taken with heading `h`.
+#[inline]
+fn heading_term(theta: &[f64; NF], h: f64) -> f64 {
+    let (sn, cs) = h.sin_cos();
+    theta[KAPPA] * cs + theta[KAPPA + 1] * sn
+}
 
 /// The features [1, dx, dy, dx², dx·dy, dy², cos θ, sin θ] (d = p − o) of a reading at `p`
 /// with heading `theta`.
@@ -1018,8 +1026,7 @@ impl QuadFit {
             if out.len() == out.capacity() {
                 break;
             }
-            let (sn, cs) = h.sin_cos();
-            let kappa = fit.theta[KAPPA] * cs + fit.theta[KAPPA + 1] * sn;
+            let kappa = heading_term(&fit.theta, h);
             out.push(p[2] - kappa - q.at([p[0], p[1]]));
         }
         out.len() == pts.len()
@@ -1062,8 +1069,7 @@ impl QuadFit {
             if !k || scratch.len() == scratch.capacity() {
                 continue;
             }
-            let (sn, cs) = h.sin_cos();
-            let kappa = fit.theta[KAPPA] * cs + fit.theta[KAPPA + 1] * sn;
+            let kappa = heading_term(&fit.theta, h);
             let e = p[2] - kappa - q.at([p[0], p[1]]);
             // The variance of the model's prediction there (less the common level, which the
             // median takes out): σ² fᵀ M⁻¹ f.
@@ -1802,11 +1808,12 @@ impl Controller for Gradient {
             self.strikes
                 .track(&self.ids, &self.deviations, sense.tick, beta);
         }
-        self.strikes
-            .trim(&self.corrected, &self.ids, &mut self.keep, self.f, alpha);
+        let found_out =
+            self.strikes
+                .trim(&self.corrected, &self.ids, &mut self.keep, self.f, alpha);
         self.plane = fit_plane(&self.corrected, &self.keep);
         // A robot found out by the running fit is forgotten with all it said before.
-        if self.strikes.exact() {
+        if found_out {
             for k in 1..self.pts.len() {
                 if !self.keep[k] {
                     self.fit.forget(self.ids[k] as usize);
