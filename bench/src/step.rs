@@ -35,6 +35,20 @@ pub struct Args {
     /// Where to write the result (JSON).
     #[arg(long)]
     pub out: PathBuf,
+    /// The controllers to time, in this order.
+    #[arg(long, value_delimiter = ',', default_value = "esc,nm-ssc,gradient", value_parser = parse_kind)]
+    pub controller: Vec<ControllerKind>,
+}
+
+fn parse_kind(s: &str) -> Result<ControllerKind, String> {
+    [
+        ControllerKind::Esc,
+        ControllerKind::NmSsc,
+        ControllerKind::Gradient,
+    ]
+    .into_iter()
+    .find(|k| k.as_str() == s)
+    .ok_or_else(|| format!("unknown controller {s:?}: esc, nm-ssc or gradient"))
 }
 
 /// The timings of one controller kind.
@@ -56,11 +70,7 @@ pub fn run(a: &Args) -> Result<()> {
     let base: Scenario = toml::from_str(&text)
         .with_context(|| format!("{} is not a resolved scenario", a.scenario.display()))?;
     let mut rows = Vec::new();
-    for kind in [
-        ControllerKind::Esc,
-        ControllerKind::NmSsc,
-        ControllerKind::Gradient,
-    ] {
+    for &kind in &a.controller {
         let mut s = base.clone();
         s.controller.kind = kind;
         let t = time_one(&s, a.warmup, a.ticks)?;

@@ -34,10 +34,25 @@ use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
 use super::wmsr::{Dedup, SharedEstimate};
 use super::{Clock, Controller, Neighbour, Output, Params, Sense};
 
+/// The largest |a_ij| (NaNs ignored, 0 if there is nothing else), as
+/// `a.iter().flatten().fold(0.0, |m, v| m.max(v.abs()))` but over one running maximum per
+/// column: the maximum does not depend on the order, and one long chain of `max` (each
+/// waiting on the last) cost an 8×8 factorisation a third of its time.
+#[inline]
+fn max_abs<const N: usize>(a: &[[f64; N]; N]) -> f64 {
+    let mut col = [0.0f64; N];
+    for row in a {
+        for (m, v) in col.iter_mut().zip(row) {
+            *m = m.max(v.abs());
+        }
+    }
+    col.iter().fold(0.0f64, |m, &v| m.max(v))
+}
+
 /// Solves the n×n system `a x = b` by Gaussian elimination with partial pivoting; `None`
 /// when a pivot is negligible against the matrix's scale or the solution is not finite.
 pub fn solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
-    let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+    let scale = max_abs(&a);
     if !(scale > 0.0 && scale.is_finite()) {
         return None;
     }
@@ -90,7 +105,7 @@ impl<const N: usize> Chol<N> {
             inv_diag: [0.0; N],
             rank: 0,
         };
-        let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+        let scale = max_abs(a);
         if !(scale > 0.0 && scale.is_finite()) {
             return c;
         }
@@ -1069,11 +1084,13 @@ impl QuadFit {
             if !k || scratch.len() == scratch.capacity() {
                 continue;
             }
-            let kappa = heading_term(&fit.theta, h);
+            // The features hold the heading's cosine and sine, so the heading term needs no
+            // second `sin_cos` (the same product as [`heading_term`]'s).
+            let mut f = features8([p[0], p[1]], h, o);
+            let kappa = fit.theta[KAPPA] * f[KAPPA] + fit.theta[KAPPA + 1] * f[KAPPA + 1];
             let e = p[2] - kappa - q.at([p[0], p[1]]);
             // The variance of the model's prediction there (less the common level, which the
             // median takes out): σ² fᵀ M⁻¹ f.
-            let mut f = features8([p[0], p[1]], h, o);
             f[0] = 0.0;
             let var = fit.quadratic_form(&fitted.chol, f);
             let sd = (spread2 + s2 * var.unwrap_or(f64::INFINITY).max(0.0)).sqrt();
@@ -1255,31 +1272,32 @@ impl Model {
 /// first six parameters (h_xx = c + e, h_yy = c − e, h_xy = g with e = g = 0), the full
 /// quadratic all eight.
 fn nested(m: &[[f64; NF]; NF], y: &[f64; NF]) -> ([[f64; NF]; NF], [f64; NF]) {
-    // Each nested feature as a combination of the full ones (index, coefficient).
-    const MAP: [&[(usize, f64)]; NF] = [
-        &[(0, 1.0)],
-        &[(1, 1.0)],
-        &[(2, 1.0)],
-        &[(3, 1.0), (5, 1.0)],
-        &[(6, 1.0)],
-        &[(7, 1.0)],
-        &[(3, 1.0), (5, -1.0)],
-        &[(4, 1.0)],
+    // Each nested feature as a combination of the full ones: (indices, coefficients, count).
+    // Fixed-size, so that the loops below unroll.
+    const MAP: [([usize; 2], [f64; 2], usize); NF] = [
+        ([0, 0], [1.0, 0.0], 1),
+        ([1, 0], [1.0, 0.0], 1),
+        ([2, 0], [1.0, 0.0], 1),
+        ([3, 5], [1.0, 1.0], 2),
+        ([6, 0], [1.0, 0.0], 1),
+        ([7, 0], [1.0, 0.0], 1),
+        ([3, 5], [1.0, -1.0], 2),
+        ([4, 0], [1.0, 0.0], 1),
     ];
     let mut mn = [[0.0; NF]; NF];
     let mut yn = [0.0; NF];
-    for (i, ri) in MAP.iter().enumerate() {
-        for (j, rj) in MAP.iter().enumerate().take(i + 1) {
+    for (i, &(ki, ai, ni)) in MAP.iter().enumerate() {
+        for (j, &(kj, aj, nj)) in MAP.iter().enumerate().take(i + 1) {
             let mut v = 0.0;
-            for &(k, a) in ri.iter() {
-                for &(l, b) in rj.iter() {
-                    v += a * b * m[k][l];
+            for p in 0..ni {
+                for q in 0..nj {
+                    v += ai[p] * aj[q] * m[ki[p]][kj[q]];
                 }
             }
             mn[i][j] = v;
             mn[j][i] = v;
         }
-        yn[i] = ri.iter().map(|&(k, a)| a * y[k]).sum();
+        yn[i] = (0..ni).map(|p| ai[p] * y[ki[p]]).sum();
     }
     (mn, yn)
 }

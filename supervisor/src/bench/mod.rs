@@ -94,6 +94,10 @@ pub enum BenchCmd {
         /// Ticks timed per measurement.
         #[arg(long, default_value_t = 1000)]
         ticks: u64,
+        /// Controllers to time (all three unless given), e.g. `--controller nm-ssc` to profile
+        /// one alone.
+        #[arg(long, value_delimiter = ',', default_value = "esc,nm-ssc,gradient", value_parser = parse_controller)]
+        controller: Vec<ControllerKind>,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -238,9 +242,10 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             robots,
             topology,
             ticks,
+            controller,
             json,
         } => {
-            let rows = step::measure(&robots, &topology, ticks)?;
+            let rows = step::measure(&robots, &topology, ticks, &controller)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {

@@ -5,14 +5,19 @@
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use ipc_types::scenario::Topology;
+use ipc_types::scenario::{ControllerKind, Topology};
 use serde_json::Value;
 
 use super::procs::{spawn_peer, wait_all};
 use crate::children::Role;
 
 /// Runs the micro-benchmarks; one JSON object per (size, topology, controller).
-pub fn measure(robots: &[u32], topologies: &[Topology], ticks: u64) -> Result<Vec<Value>> {
+pub fn measure(
+    robots: &[u32],
+    topologies: &[Topology],
+    ticks: u64,
+    controllers: &[ControllerKind],
+) -> Result<Vec<Value>> {
     let dir = std::env::temp_dir().join(format!("fleet-bench-step-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let mut rows = Vec::new();
@@ -24,6 +29,7 @@ pub fn measure(robots: &[u32], topologies: &[Topology], ticks: u64) -> Result<Ve
                 let scen = dir.join(format!("{name}.toml"));
                 std::fs::write(&scen, toml::to_string(&s)?)?;
                 let out = dir.join(format!("{name}.json"));
+                let kinds: Vec<&str> = controllers.iter().map(|k| k.as_str()).collect();
                 let args: Vec<String> = vec![
                     "step".into(),
                     "--scenario".into(),
@@ -32,6 +38,8 @@ pub fn measure(robots: &[u32], topologies: &[Topology], ticks: u64) -> Result<Ve
                     ticks.to_string(),
                     "--out".into(),
                     out.display().to_string(),
+                    "--controller".into(),
+                    kinds.join(","),
                 ];
                 let mut kids = vec![spawn_peer(Role::Robot(0), &args)?];
                 wait_all(&mut kids, Duration::from_secs(900))?;
