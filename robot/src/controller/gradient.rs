@@ -51,32 +51,67 @@ fn max_abs<const N: usize>(a: &[[f64; N]; N]) -> f64 {
 
 /// Solves the n×n system `a x = b` by Gaussian elimination with partial pivoting; `None`
 /// when a pivot is negligible against the matrix's scale or the solution is not finite.
-pub fn solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
-    let scale = max_abs(&a);
-    if !(scale > 0.0 && scale.is_finite()) {
-        return None;
-    }
-    for k in 0..N {
-        let p = (k..N).max_by(|&i, &j| a[i][k].abs().total_cmp(&a[j][k].abs()))?;
-        if a[p][k].abs() <= 1e-13 * scale {
+pub fn solve<const N: usize>(a: [[f64; N]; N], b: [f64; N]) -> Option<[f64; N]> {
+    Lu::factor(a)?.solve(b)
+}
+
+/// The elimination of [`solve`] kept for many right-hand sides: each [`Lu::solve`] does to its
+/// `b` exactly what `solve` does (the same row swaps, multipliers and order of operations), so
+/// its result is `solve(a, b)`'s bit for bit, without eliminating `a` again.
+#[derive(Debug, Clone, Copy)]
+pub struct Lu<const N: usize> {
+    /// `a` after the elimination: U on and above the diagonal.
+    u: [[f64; N]; N],
+    /// The multiplier of step k for the row then at position i, at `mult[k][i]` (later swaps
+    /// move the rows of `u`, not these).
+    mult: [[f64; N]; N],
+    /// The row swapped into position k at step k.
+    pivot: [usize; N],
+}
+
+impl<const N: usize> Lu<N> {
+    /// Eliminates `a`; `None` when a pivot is negligible against its scale.
+    pub fn factor(mut a: [[f64; N]; N]) -> Option<Lu<N>> {
+        let scale = max_abs(&a);
+        if !(scale > 0.0 && scale.is_finite()) {
             return None;
         }
-        a.swap(k, p);
-        b.swap(k, p);
-        for i in k + 1..N {
-            let m = a[i][k] / a[k][k];
-            for j in k..N {
-                a[i][j] -= m * a[k][j];
+        let mut mult = [[0.0; N]; N];
+        let mut pivot = [0; N];
+        for k in 0..N {
+            let p = (k..N).max_by(|&i, &j| a[i][k].abs().total_cmp(&a[j][k].abs()))?;
+            if a[p][k].abs() <= 1e-13 * scale {
+                return None;
             }
-            b[i] -= m * b[k];
+            a.swap(k, p);
+            pivot[k] = p;
+            for i in k + 1..N {
+                let m = a[i][k] / a[k][k];
+                for j in k..N {
+                    a[i][j] -= m * a[k][j];
+                }
+                mult[k][i] = m;
+            }
         }
+        Some(Lu { u: a, mult, pivot })
     }
-    let mut x = [0.0; N];
-    for k in (0..N).rev() {
-        let s: f64 = (k + 1..N).map(|j| a[k][j] * x[j]).sum();
-        x[k] = (b[k] - s) / a[k][k];
+
+    /// x with `a x = b`; `None` if it is not finite.
+    pub fn solve(&self, mut b: [f64; N]) -> Option<[f64; N]> {
+        for k in 0..N {
+            b.swap(k, self.pivot[k]);
+            for i in k + 1..N {
+                b[i] -= self.mult[k][i] * b[k];
+            }
+        }
+        let a = &self.u;
+        let mut x = [0.0; N];
+        for k in (0..N).rev() {
+            let s: f64 = (k + 1..N).map(|j| a[k][j] * x[j]).sum();
+            x[k] = (b[k] - s) / a[k][k];
+        }
+        x.iter().all(|v| v.is_finite()).then_some(x)
     }
-    x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
 /// The Cholesky factor L (M = L Lᵀ) of a symmetric positive definite matrix, or of its
@@ -399,13 +434,19 @@ pub fn residuals(pts: &[[f64; 3]], keep: &[bool], out: &mut [f64]) -> bool {
     if !quad {
         m[3][3] = 1.0;
     }
-    let Some(theta) = solve(m, y) else {
+    // One elimination for the fit and every leverage (`Lu::solve` is `solve` bit for bit).
+    let Some(lu) = Lu::factor(m) else {
+        return false;
+    };
+    let Some(theta) = lu.solve(y) else {
         return false;
     };
     for (i, p) in pts.iter().enumerate() {
         let fp = feat(p);
         let e = p[2] - (0..4).map(|k| theta[k] * fp[k]).sum::<f64>();
-        let h = solve(m, fp).map_or(1.0, |v| (0..4).map(|k| fp[k] * v[k]).sum::<f64>());
+        let h = lu
+            .solve(fp)
+            .map_or(1.0, |v| (0..4).map(|k| fp[k] * v[k]).sum::<f64>());
         out[i] = if !keep[i] {
             (e / (1.0 + h.max(0.0)).sqrt()).abs()
         } else if h < 1.0 - 1e-9 {
