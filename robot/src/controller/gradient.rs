@@ -723,7 +723,8 @@ pub const PEAK_STD_MAX_M: f64 = 0.1;
 /// says nothing that far out.
 const PEAK_REACH_M: f64 = 5.0;
 
-/// When the newest reading is this far from the fit's origin, the origin moves to it.
+/// When the robot's newest own reading is this far from the fit's origin, the origin moves to
+/// it ([`QuadFit::add`]).
 const RECENTRE_M: f64 = 1.0;
 
 /// A source estimate from a fit.
@@ -898,7 +899,11 @@ impl QuadFit {
         }
         s.zz += w * z * z;
         self.last = p;
-        if (p[0] - o[0]).hypot(p[1] - o[1]) > RECENTRE_M {
+        // The origin follows the robot's own readings (every reading's, in a fit that holds
+        // none of its own): moving it to each neighbour's reading far away transformed every
+        // slot on most readings of a widely spread team.
+        let follows = slot == OWN || self.slots[OWN].m[0][0] == 0.0;
+        if follows && (p[0] - o[0]).hypot(p[1] - o[1]) > RECENTRE_M {
             self.recentre(p);
         }
     }
@@ -922,22 +927,35 @@ impl QuadFit {
         t[4][2] = d[0];
         t[5][0] = d[1] * d[1];
         t[5][2] = 2.0 * d[1];
+        // T's non-zero columns, row by row: the products with T's zeros are left out of each
+        // sum, which leaves it as it was (adding ±0 to a sum changes at most the sign of a
+        // zero), and each product costs a sixth of the dense one.
+        const COLS: [&[usize]; NF] = [
+            &[0],
+            &[0, 1],
+            &[0, 2],
+            &[0, 1, 3],
+            &[0, 1, 2, 4],
+            &[0, 2, 5],
+            &[6],
+            &[7],
+        ];
         for &k in &self.active {
             let s = &mut self.slots[k];
             let mut tm = [[0.0; NF]; NF];
-            for i in 0..NF {
+            for (i, cols) in COLS.iter().enumerate() {
                 for j in 0..NF {
-                    tm[i][j] = (0..NF).map(|l| t[i][l] * s.m[l][j]).sum();
+                    tm[i][j] = cols.iter().map(|&l| t[i][l] * s.m[l][j]).sum();
                 }
             }
             for i in 0..NF {
-                for j in 0..NF {
-                    s.m[i][j] = (0..NF).map(|l| tm[i][l] * t[j][l]).sum();
+                for (j, cols) in COLS.iter().enumerate() {
+                    s.m[i][j] = cols.iter().map(|&l| tm[i][l] * t[j][l]).sum();
                 }
             }
             let y = s.y;
-            for i in 0..NF {
-                s.y[i] = (0..NF).map(|l| t[i][l] * y[l]).sum();
+            for (i, cols) in COLS.iter().enumerate() {
+                s.y[i] = cols.iter().map(|&l| t[i][l] * y[l]).sum();
             }
         }
         self.origin = Some(o);
