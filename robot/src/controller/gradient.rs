@@ -719,8 +719,8 @@ const MIN_FIT_DOF: f64 = 30.0;
 /// A fitted peak more uncertain than this (standard deviation, metres) is no estimate.
 pub const PEAK_STD_MAX_M: f64 = 0.1;
 
-/// A fitted peak farther than this from the newest reading is no estimate: a local model
-/// says nothing that far out.
+/// A fitted peak farther than this from the robot's newest own reading is no estimate: a local
+/// model says nothing that far out.
 const PEAK_REACH_M: f64 = 5.0;
 
 /// When the robot's newest own reading is this far from the fit's origin, the origin moves to
@@ -898,13 +898,16 @@ impl QuadFit {
             s.y[i] += w * f[i] * z;
         }
         s.zz += w * z * z;
-        self.last = p;
-        // The origin follows the robot's own readings (every reading's, in a fit that holds
-        // none of its own): moving it to each neighbour's reading far away transformed every
-        // slot on most readings of a widely spread team.
-        let follows = slot == OWN || self.slots[OWN].m[0][0] == 0.0;
-        if follows && (p[0] - o[0]).hypot(p[1] - o[1]) > RECENTRE_M {
-            self.recentre(p);
+        // Where the robot is, for the origin and for how far out a peak may lie: its own
+        // newest reading (any slot's, in a fit that holds none of its own). Following each
+        // neighbour's reading, the origin moved on most readings of a widely spread team,
+        // transforming every slot each time, and a peak was judged from wherever the last
+        // neighbour stood.
+        if slot == OWN || self.slots[OWN].m[0][0] == 0.0 {
+            self.last = p;
+            if (p[0] - o[0]).hypot(p[1] - o[1]) > RECENTRE_M {
+                self.recentre(p);
+            }
         }
     }
 
@@ -2251,6 +2254,95 @@ mod tests {
             (peak.at[0] - 3.0).abs() < 1e-6 && (peak.at[1] - 1.0).abs() < 1e-6,
             "{peak:?}"
         );
+    }
+
+    #[test]
+    fn the_fit_origin_follows_the_robots_own_readings() {
+        // A robot near the peak, its neighbours' readings 10 m away on either side: the origin
+        // stays with the robot, and the fit is the exact quadratic's.
+        let f = |x: f64, y: f64| 7.0 - 0.5 * (x - 0.3).powi(2) - 0.5 * (y - 0.1).powi(2);
+        let mut fit = QuadFit::default();
+        for k in 0..400 {
+            let t = k as f64 * 0.02;
+            let p = [0.8 * t.cos(), 0.6 * t.sin()];
+            fit.add(OWN, p, t, f(p[0], p[1]), 1.0);
+            let side = if k % 2 == 0 { 10.0 } else { -10.0 };
+            let q = [side + 0.5 * t.sin(), 0.5 * t.cos()];
+            fit.add(k % 5, q, -t, f(q[0], q[1]), 1.0);
+        }
+        let o = fit.origin.unwrap();
+        let last = [0.8 * 7.98f64.cos(), 0.6 * 7.98f64.sin()];
+        assert!(
+            (o[0] - last[0]).hypot(o[1] - last[1]) <= RECENTRE_M,
+            "origin {o:?}, robot at {last:?}"
+        );
+        let peak = fit.peak().unwrap();
+        assert!(
+            (peak.at[0] - 0.3).abs() < 1e-6 && (peak.at[1] - 0.1).abs() < 1e-6,
+            "{peak:?}"
+        );
+    }
+
+    #[test]
+    fn lu_and_the_column_maximum_give_the_one_shot_elimination_bit_for_bit() {
+        // The elimination `solve` did before `Lu` kept it, and its scale.
+        fn reference<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
+            let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+            if !(scale > 0.0 && scale.is_finite()) {
+                return None;
+            }
+            for k in 0..N {
+                let p = (k..N).max_by(|&i, &j| a[i][k].abs().total_cmp(&a[j][k].abs()))?;
+                if a[p][k].abs() <= 1e-13 * scale {
+                    return None;
+                }
+                a.swap(k, p);
+                b.swap(k, p);
+                for i in k + 1..N {
+                    let m = a[i][k] / a[k][k];
+                    for j in k..N {
+                        a[i][j] -= m * a[k][j];
+                    }
+                    b[i] -= m * b[k];
+                }
+            }
+            let mut x = [0.0; N];
+            for k in (0..N).rev() {
+                let s: f64 = (k + 1..N).map(|j| a[k][j] * x[j]).sum();
+                x[k] = (b[k] - s) / a[k][k];
+            }
+            x.iter().all(|v| v.is_finite()).then_some(x)
+        }
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for _ in 0..500 {
+            let mut a = [[0.0; 4]; 4];
+            a.iter_mut()
+                .flatten()
+                .for_each(|v| *v = next() * 10f64.powf(3.0 * next()));
+            let lu = Lu::factor(a);
+            for _ in 0..4 {
+                let b = [next(), next(), next(), next()];
+                let want = reference(a, b);
+                let got = lu.as_ref().and_then(|lu| lu.solve(b));
+                assert_eq!(
+                    want.map(|x| x.map(f64::to_bits)),
+                    got.map(|x| x.map(f64::to_bits))
+                );
+            }
+            let mut m = [[0.0; NF]; NF];
+            m.iter_mut()
+                .flatten()
+                .for_each(|v| *v = next() * 10f64.powf(3.0 * next()));
+            m[3][5] = f64::NAN;
+            let fold = m.iter().flatten().fold(0.0f64, |x, v| x.max(v.abs()));
+            assert_eq!(max_abs(&m).to_bits(), fold.to_bits());
+        }
     }
 
     #[test]
