@@ -173,6 +173,24 @@ pub const EVENT_PAUSED: u32 = 7;
 pub const EVENT_CONTINUED: u32 = 8;
 /// The partition of fault `detail` took effect (`robot` = 1) or healed (`robot` = 0).
 pub const EVENT_PARTITION: u32 = 9;
+/// While the fleet connects, every [`WAITING_EVERY_S`] until [`EVENT_CONNECTED`]: whom the
+/// world still waits for. A round starts with `robot` 0 and `detail` =
+/// [`WAITING_ROUND`] | (live robots still missing) << 8, and goes on with one event for each of
+/// the first [`WAITING_NAMED`] of them, `detail` [`WAITING_HELLO`] or [`WAITING_READY`]. The
+/// supervisor names them when the fleet does not connect in time.
+pub const EVENT_WAITING: u32 = 10;
+/// [`EVENT_WAITING`]: a round begins.
+pub const WAITING_ROUND: u64 = 0;
+/// [`EVENT_WAITING`]: robot `robot` has not said hello (its process has not opened its ports,
+/// or its hello has not arrived).
+pub const WAITING_HELLO: u64 = 1;
+/// [`EVENT_WAITING`]: robot `robot` said hello but is not ready (it has its setup frame, and
+/// has not finished subscribing or, across hosts, probing its links).
+pub const WAITING_READY: u64 = 2;
+/// [`EVENT_WAITING`]: how often a round is sent, seconds.
+pub const WAITING_EVERY_S: f64 = 2.0;
+/// [`EVENT_WAITING`]: at most this many robots are named per round.
+pub const WAITING_NAMED: usize = 32;
 
 /// Hold reason: kill robot `robot`.
 pub const HOLD_KILL: u64 = 1;

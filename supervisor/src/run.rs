@@ -37,8 +37,9 @@ use ipc_types::supervisor_to_world::{
 use ipc_types::world_to_supervisor::{
     RobotTruth, TruthHeader, WorldEvent, DEATH_EXITED, DEATH_NODE_DEAD, DEATH_TIMEOUT,
     EVENT_CONNECTED, EVENT_CONTINUED, EVENT_FINISHED, EVENT_HOLD, EVENT_PARTITION, EVENT_PAUSED,
-    EVENT_ROBOT_DEAD, EVENT_ROBOT_RESTARTED, HOLD_CONTINUE, HOLD_KILL, HOLD_KILL_WORLD,
-    HOLD_NO_FAULT, HOLD_PAUSE, HOLD_RESTART, TRUTH_ALIVE, TRUTH_FINAL,
+    EVENT_ROBOT_DEAD, EVENT_ROBOT_RESTARTED, EVENT_WAITING, HOLD_CONTINUE, HOLD_KILL,
+    HOLD_KILL_WORLD, HOLD_NO_FAULT, HOLD_PAUSE, HOLD_RESTART, TRUTH_ALIVE, TRUTH_FINAL,
+    WAITING_HELLO, WAITING_ROUND,
 };
 use serde_json::json;
 
@@ -336,6 +337,7 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
         failure: None,
         launched: Instant::now(),
         connected_at: None,
+        waiting: None,
         finished_event: false,
         final_truth: false,
         last_ack: 0,
@@ -563,6 +565,9 @@ struct Session<'a> {
     failure: Option<String>,
     launched: Instant,
     connected_at: Option<Instant>,
+    /// The world's latest [`EVENT_WAITING`] round while the fleet connects: how many robots it
+    /// still waited for, and those it named (robot, `WAITING_*`).
+    waiting: Option<(u64, Vec<(u32, u64)>)>,
     finished_event: bool,
     final_truth: bool,
     last_ack: u64,
@@ -825,8 +830,9 @@ impl Session<'_> {
             }
             if self.connected_at.is_none() && self.launched.elapsed() > connect_timeout {
                 self.failure = Some(format!(
-                    "the fleet could not start: not every process connected within {} s",
-                    connect_timeout.as_secs()
+                    "the fleet could not start: not every process connected within {} s ({})",
+                    connect_timeout.as_secs(),
+                    self.who_is_missing()
                 ));
                 return;
             }
@@ -1062,8 +1068,54 @@ impl Session<'_> {
                 self.event(ev.tick, kind, None, None, None);
             }
             EVENT_FINISHED => self.finished_event = true,
+            EVENT_WAITING if ev.detail & 0xff == WAITING_ROUND => {
+                self.waiting = Some((ev.detail >> 8, Vec::new()));
+            }
+            EVENT_WAITING => {
+                if let Some((_, named)) = &mut self.waiting {
+                    named.push((i, ev.detail));
+                }
+            }
             _ => {}
         }
+    }
+
+    /// Whom the world still waited for while the fleet connected, from its latest
+    /// [`EVENT_WAITING`] round, for the failure that it did not.
+    fn who_is_missing(&self) -> String {
+        let Some((missing, named)) = &self.waiting else {
+            return "the world never said whom it waits for: it did not start, or its events \
+                    did not reach the supervisor"
+                .to_owned();
+        };
+        // "robot 3" or "robots 3, 5", of those named for `why`.
+        let list = |hello: bool| {
+            let ids: Vec<String> = named
+                .iter()
+                .filter(|(_, why)| (*why == WAITING_HELLO) == hello)
+                .map(|(i, _)| i.to_string())
+                .collect();
+            let s = if ids.len() == 1 { "" } else { "s" };
+            (!ids.is_empty()).then(|| format!("robot{s} {}", ids.join(", ")))
+        };
+        let mut parts = Vec::new();
+        if let Some(ids) = list(true) {
+            parts.push(format!("no hello from {ids}"));
+        }
+        if let Some(ids) = list(false) {
+            parts.push(format!("{ids} said hello but never became ready"));
+        }
+        if (named.len() as u64) < *missing {
+            parts.push(format!("{} more not named", *missing - named.len() as u64));
+        }
+        if parts.is_empty() {
+            return "the world's last report named no robot it waited for".to_owned();
+        }
+        let s = if *missing == 1 { "" } else { "s" };
+        format!(
+            "the world was still waiting for {missing} robot{s}: {}",
+            parts.join("; ")
+        )
     }
 
     /// Lockstep: the world holds its clock for a process fault.

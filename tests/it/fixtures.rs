@@ -41,6 +41,21 @@ fn a_robot_that_crashes_at_start_is_dead_and_the_others_run() {
 }
 
 #[test]
+fn a_fleet_that_cannot_connect_names_the_robot_that_never_said_hello() {
+    // Robot 1's process lives but opens nothing: the supervisor gives up after its connect
+    // timeout (30 s + 0.5 s per robot) and says whom the world was still waiting for.
+    let (code, s, _) = with_fixture("silent-at-start", &[]);
+    assert_eq!(code, 1);
+    assert_eq!(s["completed"], false);
+    let f = s["failure"].as_str().unwrap_or_default();
+    assert!(f.contains("not every process connected"), "{f}");
+    assert!(
+        f.contains("the world was still waiting for 1 robot: no hello from robot 1"),
+        "{f}"
+    );
+}
+
+#[test]
 fn a_robot_that_crashes_mid_run_is_restarted_until_the_policy_gives_up() {
     let (code, s, out) = with_fixture(
         "crash-mid-run",

@@ -35,8 +35,9 @@ use ipc_types::world_to_robot::{SenseFrame, SENSE_SETUP, SENSE_STOP};
 use ipc_types::world_to_supervisor::{
     LinksHeader, RobotTruth, TruthHeader, WorldEvent, DEATH_EXITED, DEATH_NODE_DEAD, DEATH_TIMEOUT,
     EVENT_CONNECTED, EVENT_CONTINUED, EVENT_FINISHED, EVENT_HOLD, EVENT_PARTITION, EVENT_PAUSED,
-    EVENT_ROBOT_DEAD, EVENT_ROBOT_RESTARTED, HOLD_CONTINUE, HOLD_DEATH, HOLD_KILL, HOLD_KILL_WORLD,
-    HOLD_NO_FAULT, HOLD_PAUSE, HOLD_RESTART, TRUTH_FINAL,
+    EVENT_ROBOT_DEAD, EVENT_ROBOT_RESTARTED, EVENT_WAITING, HOLD_CONTINUE, HOLD_DEATH, HOLD_KILL,
+    HOLD_KILL_WORLD, HOLD_NO_FAULT, HOLD_PAUSE, HOLD_RESTART, TRUTH_FINAL, WAITING_EVERY_S,
+    WAITING_HELLO, WAITING_NAMED, WAITING_READY, WAITING_ROUND,
 };
 
 use crate::sim::Sim;
@@ -486,6 +487,7 @@ impl Shell {
         let n = self.n();
         let mut ready = vec![false; n];
         let mut hello = vec![false; n];
+        let mut reported = Instant::now();
         loop {
             self.drain_control();
             if self.stop {
@@ -508,6 +510,10 @@ impl Shell {
             if (0..n).all(|i| ready[i] || !self.sim.is_alive(i)) {
                 break;
             }
+            if reported.elapsed().as_secs_f64() >= WAITING_EVERY_S {
+                reported = Instant::now();
+                self.report_waiting(&hello, &ready);
+            }
             self.wait(WAIT_SLICE)?;
         }
         self.event(EVENT_CONNECTED, 0, 0);
@@ -519,6 +525,24 @@ impl Shell {
             }
         }
         Ok(())
+    }
+
+    /// One round of [`EVENT_WAITING`]: the live robots not ready yet, and why.
+    fn report_waiting(&self, hello: &[bool], ready: &[bool]) {
+        let missing = || (0..self.n()).filter(|&i| self.sim.is_alive(i) && !ready[i]);
+        self.event(
+            EVENT_WAITING,
+            0,
+            WAITING_ROUND | (missing().count() as u64) << 8,
+        );
+        for i in missing().take(WAITING_NAMED) {
+            let why = if hello[i] {
+                WAITING_READY
+            } else {
+                WAITING_HELLO
+            };
+            self.event(EVENT_WAITING, i as u32, why);
+        }
     }
 
     fn lockstep(&mut self, hooks: &mut dyn Hooks) -> Result<(), Abort> {

@@ -3,6 +3,7 @@
 //! the supervisor passes on to its children) picks the misbehaviour:
 //!
 //! - `crash-at-start`: exits with code 3 before opening anything (a robot that cannot start);
+//! - `silent-at-start`: opens nothing and waits for SIGTERM (a robot that never says hello);
 //! - `crash-mid-run`: runs normally and aborts before its 100th tick frame (each incarnation);
 //! - `hang-after-start`: connects, then stops answering at its 50th tick frame, forever;
 //! - `ignore-sigterm`: runs normally but ignores SIGTERM, and at the end ignores the world's
@@ -55,6 +56,12 @@ fn main() -> ExitCode {
         unsafe { libc::signal(libc::SIGTERM, libc::SIG_IGN) };
     } else {
         ipc_types::lifecycle::install_termination_handler();
+    }
+    if mode == "silent-at-start" {
+        while !ipc_types::lifecycle::termination_requested() {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        return ExitCode::SUCCESS;
     }
     let args = shell::Args {
         run: cli.run,
