@@ -235,3 +235,34 @@ fn a_lockstep_summary_has_no_realtime_accounting() {
     assert!(status.success());
     assert!(summary(&out)["realtime"].is_null());
 }
+
+/// `fleet bench step` times the controllers asked for, in that order, with the keys
+/// docs/benchmarks.md names, and the pure hot path allocates nothing per tick.
+#[test]
+fn the_step_benchmark_times_the_controllers_asked_for_without_allocating() {
+    let doc = bench_json(&[
+        "bench",
+        "step",
+        "--robots",
+        "3",
+        "--topology",
+        "all",
+        "--ticks",
+        "50",
+        "--controller",
+        "nm-ssc,esc",
+        "--json",
+    ]);
+    let rows = doc.as_array().expect("a list of rows");
+    let kinds: Vec<_> = rows.iter().map(|r| r["controller"].as_str()).collect();
+    assert_eq!(kinds, [Some("nm-ssc"), Some("esc")], "{doc}");
+    for r in rows {
+        assert_eq!(r["robots"], 3, "{r}");
+        assert_eq!(r["topology"], "all", "{r}");
+        assert_eq!(r["mean_neighbours"], 2.0, "{r}");
+        assert!(r["controller_ns_per_robot"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["world_ns_per_robot"].as_f64().unwrap() > 0.0, "{r}");
+        assert_eq!(r["controller_allocs_per_tick"], 0.0, "{r}");
+        assert_eq!(r["world_allocs_per_tick"], 0.0, "{r}");
+    }
+}

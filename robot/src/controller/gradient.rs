@@ -2249,9 +2249,14 @@ mod tests {
             let p = [4.0 * t.cos() + t, 2.0 * t.sin()];
             fit.add(0, p, 0.0, f(p[0], p[1]), 1.0);
         }
+        assert_peak_at(&fit, [3.0, 1.0]);
+    }
+
+    /// The fit has a peak, within 1 µm of `at`.
+    fn assert_peak_at(fit: &QuadFit, at: [f64; 2]) {
         let peak = fit.peak().unwrap();
         assert!(
-            (peak.at[0] - 3.0).abs() < 1e-6 && (peak.at[1] - 1.0).abs() < 1e-6,
+            (peak.at[0] - at[0]).abs() < 1e-6 && (peak.at[1] - at[1]).abs() < 1e-6,
             "{peak:?}"
         );
     }
@@ -2276,11 +2281,7 @@ mod tests {
             (o[0] - last[0]).hypot(o[1] - last[1]) <= RECENTRE_M,
             "origin {o:?}, robot at {last:?}"
         );
-        let peak = fit.peak().unwrap();
-        assert!(
-            (peak.at[0] - 0.3).abs() < 1e-6 && (peak.at[1] - 0.1).abs() < 1e-6,
-            "{peak:?}"
-        );
+        assert_peak_at(&fit, [0.3, 0.1]);
     }
 
     #[test]
