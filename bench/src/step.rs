@@ -35,20 +35,13 @@ pub struct Args {
     /// Where to write the result (JSON).
     #[arg(long)]
     pub out: PathBuf,
-    /// The controllers to time, in this order.
-    #[arg(long, value_delimiter = ',', default_value = "esc,nm-ssc,gradient", value_parser = parse_kind)]
+    /// The controllers to time, in this order (`fleet bench step` passes its `--controller`).
+    #[arg(long, value_delimiter = ',', required = true, value_parser = parse_kind)]
     pub controller: Vec<ControllerKind>,
 }
 
 fn parse_kind(s: &str) -> Result<ControllerKind, String> {
-    [
-        ControllerKind::Esc,
-        ControllerKind::NmSsc,
-        ControllerKind::Gradient,
-    ]
-    .into_iter()
-    .find(|k| k.as_str() == s)
-    .ok_or_else(|| format!("unknown controller {s:?}: esc, nm-ssc or gradient"))
+    ControllerKind::from_name(s).ok_or_else(|| format!("unknown controller {s:?}"))
 }
 
 /// The timings of one controller kind.

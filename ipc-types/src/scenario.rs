@@ -340,6 +340,18 @@ pub enum ControllerKind {
 }
 
 impl ControllerKind {
+    /// Every kind, in the order the tables list them.
+    pub const ALL: [ControllerKind; 3] = [
+        ControllerKind::Esc,
+        ControllerKind::NmSsc,
+        ControllerKind::Gradient,
+    ];
+
+    /// The kind named `s` ([`as_str`](Self::as_str)).
+    pub fn from_name(s: &str) -> Option<ControllerKind> {
+        Self::ALL.into_iter().find(|k| k.as_str() == s)
+    }
+
     /// The name used in files and on the command line.
     pub fn as_str(self) -> &'static str {
         match self {

@@ -37,7 +37,7 @@ use super::{Clock, Controller, Neighbour, Output, Params, Sense};
 /// The largest |a_ij| (NaNs ignored, 0 if there is nothing else), as
 /// `a.iter().flatten().fold(0.0, |m, v| m.max(v.abs()))` but over one running maximum per
 /// column: the maximum does not depend on the order, and one long chain of `max` (each
-/// waiting on the last) cost an 8×8 factorisation a third of its time.
+/// waiting on the last) cost an 8×8 factorisation half its time.
 #[inline]
 fn max_abs<const N: usize>(a: &[[f64; N]; N]) -> f64 {
     let mut col = [0.0f64; N];
@@ -765,6 +765,12 @@ const KAPPA: usize = 6;
 #[inline]
 fn heading_term(theta: &[f64; NF], h: f64) -> f64 {
     let (sn, cs) = h.sin_cos();
+    heading_term_of(theta, cs, sn)
+}
+
+/// [`heading_term`] of a heading with cosine `cs` and sine `sn`.
+#[inline]
+fn heading_term_of(theta: &[f64; NF], cs: f64, sn: f64) -> f64 {
     theta[KAPPA] * cs + theta[KAPPA + 1] * sn
 }
 
@@ -1146,10 +1152,9 @@ impl QuadFit {
             if !k || scratch.len() == scratch.capacity() {
                 continue;
             }
-            // The features hold the heading's cosine and sine, so the heading term needs no
-            // second `sin_cos` (the same product as [`heading_term`]'s).
+            // The features hold the heading's cosine and sine: no second `sin_cos`.
             let mut f = features8([p[0], p[1]], h, o);
-            let kappa = fit.theta[KAPPA] * f[KAPPA] + fit.theta[KAPPA + 1] * f[KAPPA + 1];
+            let kappa = heading_term_of(&fit.theta, f[KAPPA], f[KAPPA + 1]);
             let e = p[2] - kappa - q.at([p[0], p[1]]);
             // The variance of the model's prediction there (less the common level, which the
             // median takes out): σ² fᵀ M⁻¹ f.

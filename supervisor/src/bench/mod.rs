@@ -134,10 +134,9 @@ fn by_name<T: Copy>(
 }
 
 fn parse_controller(s: &str) -> Result<ControllerKind, String> {
-    use ControllerKind::{Esc, Gradient, NmSsc};
     by_name(
         s,
-        &[Esc, NmSsc, Gradient],
+        &ControllerKind::ALL,
         ControllerKind::as_str,
         "controller",
     )
