@@ -93,6 +93,10 @@ pub fn config(run: &RunId, host: Option<&HostName>, robots: usize) -> Config {
     config_for_prefix(&prefix(run, host), robots)
 }
 
+/// The largest event id of every fleet event service: the fleet wakes with iceoryx2's default
+/// id (0) only, and what an event means travels in the pub-sub sample beside it.
+pub const EVENT_ID_MAX: usize = 0;
+
 /// As [`config`], for a prefix already known (the cleaner reads prefixes from file names).
 pub fn config_for_prefix(prefix: &str, robots: usize) -> Config {
     let mut cfg = Config::default();
@@ -111,6 +115,12 @@ pub fn config_for_prefix(prefix: &str, robots: usize) -> Config {
     // service has at most `publishers` publishers, so that many slots are enough.
     ps.subscriber_expired_connection_buffer = limits.publishers;
     let ev = &mut cfg.defaults.event;
+    // A listener's wait reads and clears one shared counter per event id the service allows
+    // (`event_id_max_value + 1` atomic swaps, 256 by iceoryx2's default), every time, whether
+    // anything was notified or not. The fleet notifies with the default id only, so one id is
+    // enough: profiled at 8 robots `all`, the 256 swaps were the largest single item of a
+    // robot's user time (docs/benchmarks.md, "The wake-up's hidden cost").
+    ev.event_id_max_value = EVENT_ID_MAX;
     ev.max_listeners = limits.listeners;
     ev.max_notifiers = limits.notifiers;
     ev.max_nodes = limits.nodes;
