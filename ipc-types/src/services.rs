@@ -118,8 +118,9 @@ pub fn config_for_prefix(prefix: &str, robots: usize) -> Config {
     // A listener's wait reads and clears one shared counter per event id the service allows
     // (`event_id_max_value + 1` atomic swaps, 256 by iceoryx2's default), every time, whether
     // anything was notified or not. The fleet notifies with the default id only, so one id is
-    // enough: profiled at 8 robots `all`, the 256 swaps were the largest single item of a
-    // robot's user time (docs/benchmarks.md, "The wake-up's hidden cost").
+    // enough. In a profile of 8 robots `all` the swaps were the largest single symbol of a
+    // robot's user time, but neither ticks/s nor CPU per tick moved measurably without them
+    // (docs/benchmarks.md, "One event id").
     ev.event_id_max_value = EVENT_ID_MAX;
     ev.max_listeners = limits.listeners;
     ev.max_notifiers = limits.notifiers;
