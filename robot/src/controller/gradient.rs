@@ -2014,8 +2014,28 @@ impl Controller for Gradient {
                 (Mode::Ascend, coop(clamp_norm(up, self.v_max)))
             }
             _ => {
+                // Alone, with no estimate: the ESC baseline, unless the slope of the robot's
+                // own running fit (its readings along its own path) leads into an obstacle.
+                // Then, as an ascending team does, the way round it to a point
+                // ASCENT_REACH_M up that slope, at ESC's speed (ESC alone presses into the
+                // obstacle's face, where the safety filter holds it).
                 let u = self.filter.to_u(sense.pose, esc.v, esc.omega);
-                (Mode::Esc, [u[0] + push[0], u[1] + push[1]])
+                let round = self.fit.model().and_then(|q| {
+                    let g = q.gradient(pos);
+                    let n = g[0].hypot(g[1]);
+                    (n > 0.0 && n.is_finite()).then_some(())?;
+                    let ahead = [
+                        pos[0] + ASCENT_REACH_M * g[0] / n,
+                        pos[1] + ASCENT_REACH_M * g[1] / n,
+                    ];
+                    let leg = self.route.leg(pos, ahead);
+                    leg.round
+                        .then(|| leg.velocity(pos, u[0].hypot(u[1]).max(self.gain * n)))
+                });
+                match round {
+                    Some(v) => (Mode::Ascend, coop(clamp_norm(v, self.v_max))),
+                    None => (Mode::Esc, [u[0] + push[0], u[1] + push[1]]),
+                }
             }
         };
         self.mode = mode;
@@ -2586,5 +2606,60 @@ mod tests {
         ];
         g.step(&sense(3), &line, &FixedClock(0.03));
         assert_eq!(g.mode(), Mode::Esc);
+    }
+
+    #[test]
+    fn a_robot_alone_goes_round_the_wall_its_own_slope_leads_into() {
+        use crate::controller::FixedClock;
+        use ipc_types::scenario::Obstacle;
+        // The source is west, behind a wall 1.2 m long; the robot is alone (no neighbours, no
+        // estimate) east of the wall's middle, and its own readings along a small figure
+        // determine the slope.
+        let f = |p: [f64; 2]| 10.0 - 0.5 * ((p[0] + 2.0).powi(2) + p[1].powi(2));
+        let wall = Obstacle::Rect {
+            min: [-0.5, -0.6],
+            max: [-0.4, 0.6],
+        };
+        let run = |obstacles: Vec<Obstacle>| {
+            let mut p = params(3);
+            p.obstacles = obstacles;
+            let mut g = Gradient::new(&p);
+            let mut modes = Vec::new();
+            for tick in 0..200u64 {
+                let a = tick as f64 * 0.1;
+                let own = [0.1 * a.cos(), 0.1 * (1.7 * a).sin()];
+                let sense = Sense {
+                    tick,
+                    dt_s: 0.01,
+                    light_main: f(own),
+                    light_ref: 0.0,
+                    pose: [own[0], own[1], 0.0],
+                    dead: &[],
+                    sensed: &[],
+                };
+                g.step(&sense, &[], &FixedClock(tick as f64 * 0.01));
+                modes.push(g.mode());
+            }
+            (g, modes)
+        };
+        let (g, modes) = run(vec![wall]);
+        // Its own fit points west, through the wall.
+        let slope = g.fit().model().unwrap().gradient([0.0, 0.0]);
+        assert!(
+            slope[0] < 0.0 && slope[1].abs() < -0.2 * slope[0],
+            "{slope:?}"
+        );
+        // So it heads round the wall once its fit holds enough readings, before the fit finds
+        // the peak (then it settles there, by the way round too), and never falls back to ESC.
+        let first = modes
+            .iter()
+            .position(|m| *m == Mode::Ascend)
+            .expect("goes round");
+        assert!(modes[..first].iter().all(|m| *m == Mode::Esc), "{modes:?}");
+        assert!(modes[first..].iter().all(|m| *m != Mode::Esc), "{modes:?}");
+        // With nothing in the way the same readings leave it to the ESC baseline until then.
+        let (_, open) = run(Vec::new());
+        assert!(open.iter().all(|m| *m != Mode::Ascend), "{open:?}");
+        assert_eq!(open[first], Mode::Esc);
     }
 }
