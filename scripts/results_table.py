@@ -91,6 +91,10 @@ def main():
         ("fence-gauss-8", "held out, seventh set"),
         ("chicane-quad-7", "held out, seventh set"),
         ("posts-lamp-9", "held out, seventh set"),
+        ("split-gauss-9", "held out, eighth set"),
+        ("far-quad-12", "held out, eighth set"),
+        ("stair-lamp-5", "held out, eighth set"),
+        ("cove-gauss-7", "held out, eighth set"),
     ]
     if untuned_seeds and any((base / u).exists() for u, _ in untuned):
         body += [
@@ -100,12 +104,12 @@ def main():
             f"Seeds {untuned_seeds} of each scenario file in `scenarios/` (lockstep, release "
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
-            "written and frozen before any controller ran on them (seven sets, each written "
+            "written and frozen before any controller ran on them (eight sets, each written "
             "before the revision that first ran it). This revision's change, gradient's way "
-            "round the map's obstacles (docs/controllers.md §4), was developed on scenarios of "
-            "the fourth to sixth sets and the paper's; nm-ssc is unchanged (its runs repeat "
-            "byte for byte). So of the held-out sets only the seventh is clean for this "
-            "revision (docs/results.md, discussion).",
+            "round an obstacle for a robot alone (docs/controllers.md §4), was developed on "
+            "`drift-lamp-10` and checked on the other untuned scenarios; nm-ssc is unchanged "
+            "(its runs repeat byte for byte). So of the held-out sets only the eighth is clean "
+            "for this revision (docs/results.md, discussion).",
         ]
         for u, role in untuned:
             if (base / u).exists():
