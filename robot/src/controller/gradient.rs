@@ -2573,21 +2573,26 @@ mod tests {
         }
     }
 
+    /// A tick's sense of a robot at `own`, heading +x, reading `light`, 10 ms a tick.
+    fn sense_at(tick: u64, own: [f64; 2], light: f64) -> Sense<'static> {
+        Sense {
+            tick,
+            dt_s: 0.01,
+            light_main: light,
+            light_ref: 0.0,
+            pose: [own[0], own[1], 0.0],
+            dead: &[],
+            sensed: &[],
+        }
+    }
+
     #[test]
     fn gradient_falls_back_to_esc_with_fewer_than_three_robots_and_climbs_with_three() {
         use crate::controller::FixedClock;
         let f = |p: [f64; 2]| 10.0 - p[0] * p[0] - p[1] * p[1];
         let mut g = Gradient::new(&params(3));
         let own = [1.0, 0.5];
-        let sense = |tick| Sense {
-            tick,
-            dt_s: 0.01,
-            light_main: f(own),
-            light_ref: 0.0,
-            pose: [own[0], own[1], 0.0],
-            dead: &[],
-            sensed: &[],
-        };
+        let sense = |tick| sense_at(tick, own, f(own));
         let one = [nb(1, 0, [1.3, 0.2], f([1.3, 0.2]))];
         g.step(&sense(1), &one, &FixedClock(0.01));
         assert_eq!(g.mode(), Mode::Esc);
@@ -2628,15 +2633,7 @@ mod tests {
             for tick in 0..200u64 {
                 let a = tick as f64 * 0.1;
                 let own = [0.1 * a.cos(), 0.1 * (1.7 * a).sin()];
-                let sense = Sense {
-                    tick,
-                    dt_s: 0.01,
-                    light_main: f(own),
-                    light_ref: 0.0,
-                    pose: [own[0], own[1], 0.0],
-                    dead: &[],
-                    sensed: &[],
-                };
+                let sense = sense_at(tick, own, f(own));
                 g.step(&sense, &[], &FixedClock(tick as f64 * 0.01));
                 modes.push(g.mode());
             }
