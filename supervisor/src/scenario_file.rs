@@ -265,6 +265,25 @@ mod tests {
     }
 
     #[test]
+    fn every_scenario_file_of_the_repository_parses_and_checks_clean() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios");
+        let mut n = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                let file = path.display().to_string();
+                let s = parse(&file, &text, &[]).unwrap_or_else(|e| panic!("{file}: {e:?}"));
+                // Each file is named after its scenario.
+                assert_eq!(path.file_stem().unwrap().to_str(), Some(s.name.as_str()));
+                n += 1;
+            }
+        }
+        // The thirty scenarios not tuned on (docs/results.md).
+        assert!(n >= 30, "{n} scenario files in {dir}");
+    }
+
+    #[test]
     fn an_unknown_key_is_reported_at_its_line() {
         let e = errors("name = \"x\"\n\n[robots]\ncuont = 3\n", &[]);
         assert_eq!(e[0].line, Some(4), "{e:?}");
