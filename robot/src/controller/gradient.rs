@@ -29,7 +29,7 @@ use std::cell::OnceCell;
 use ipc_types::MAX_ROBOTS;
 
 use super::esc::Esc;
-use super::route::Route;
+use super::route::{Leg, Route};
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
 use super::wmsr::{Dedup, SharedEstimate};
 use super::{Clock, Controller, Neighbour, Output, Params, Sense};
@@ -1709,7 +1709,8 @@ pub fn clamp_norm(u: [f64; 2], limit: f64) -> [f64; 2] {
 pub enum Mode {
     /// No estimate and fewer than three robots in view, or nothing usable: the ESC baseline.
     Esc,
-    /// Up the least-squares gradient.
+    /// Up the least-squares gradient; or, alone with no estimate, round the obstacle the own
+    /// running fit's slope leads into.
     Ascend,
     /// To the shared source estimate.
     Settle,
@@ -1814,6 +1815,22 @@ impl Gradient {
     pub fn kept(&self) -> &[bool] {
         &self.keep
     }
+}
+
+/// Where the straight line from `pos` to a point [`ASCENT_REACH_M`] up the slope `g` passes an
+/// obstacle of `route`: the first leg of the way round it; `None` where that line is free or
+/// `g` gives no direction.
+fn way_round_up(route: &mut Route, pos: [f64; 2], g: [f64; 2]) -> Option<Leg> {
+    let n = g[0].hypot(g[1]);
+    if !(n > 0.0 && n.is_finite()) {
+        return None;
+    }
+    let ahead = [
+        pos[0] + ASCENT_REACH_M * g[0] / n,
+        pos[1] + ASCENT_REACH_M * g[1] / n,
+    ];
+    let leg = route.leg(pos, ahead);
+    leg.round.then_some(leg)
 }
 
 impl Controller for Gradient {
@@ -1998,39 +2015,24 @@ impl Controller for Gradient {
             (true, None, Some(_)) if local.is_some() => {
                 let g = local.map_or([0.0; 2], |pl| pl.gradient);
                 let mut up = [self.gain * g[0], self.gain * g[1]];
-                // Where the slope leads into an obstacle, the way round it to a point
-                // ASCENT_REACH_M up the slope, at the same speed.
-                let n = g[0].hypot(g[1]);
-                if n > 0.0 {
-                    let ahead = [
-                        pos[0] + ASCENT_REACH_M * g[0] / n,
-                        pos[1] + ASCENT_REACH_M * g[1] / n,
-                    ];
-                    let leg = self.route.leg(pos, ahead);
-                    if leg.round {
-                        up = leg.velocity(pos, up[0].hypot(up[1]));
-                    }
+                // Where the slope leads into an obstacle, the way round it, at the same speed.
+                if let Some(leg) = way_round_up(&mut self.route, pos, g) {
+                    up = leg.velocity(pos, up[0].hypot(up[1]));
                 }
                 (Mode::Ascend, coop(clamp_norm(up, self.v_max)))
             }
             _ => {
                 // Alone, with no estimate: the ESC baseline, unless the slope of the robot's
                 // own running fit (its readings along its own path) leads into an obstacle.
-                // Then, as an ascending team does, the way round it to a point
-                // ASCENT_REACH_M up that slope, at ESC's speed (ESC alone presses into the
-                // obstacle's face, where the safety filter holds it).
+                // Then, as an ascending team does, the way round it, at ESC's speed or the
+                // slope's, whichever is more (ESC alone presses into the obstacle's face, where
+                // the safety filter holds it).
                 let u = self.filter.to_u(sense.pose, esc.v, esc.omega);
                 let round = self.fit.model().and_then(|q| {
                     let g = q.gradient(pos);
-                    let n = g[0].hypot(g[1]);
-                    (n > 0.0 && n.is_finite()).then_some(())?;
-                    let ahead = [
-                        pos[0] + ASCENT_REACH_M * g[0] / n,
-                        pos[1] + ASCENT_REACH_M * g[1] / n,
-                    ];
-                    let leg = self.route.leg(pos, ahead);
-                    leg.round
-                        .then(|| leg.velocity(pos, u[0].hypot(u[1]).max(self.gain * n)))
+                    let leg = way_round_up(&mut self.route, pos, g)?;
+                    let speed = u[0].hypot(u[1]).max(self.gain * g[0].hypot(g[1]));
+                    Some(leg.velocity(pos, speed))
                 });
                 match round {
                     Some(v) => (Mode::Ascend, coop(clamp_norm(v, self.v_max))),
