@@ -40,8 +40,9 @@ use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
     clamp_norm, deadband, fit_plane, trim, Formation, NoiseLevel, Plane, QuadFit, DEADBAND_M,
-    MISFIT_RATIO, OWN,
+    MISFIT_RATIO, OWN, ROUTE_EXTRA_M,
 };
+use super::route::Route;
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
 use super::wmsr::{innovation, Dedup, SharedEstimate};
 use super::{Clock, Controller, Neighbour, Output, Params, Sense};
@@ -146,6 +147,7 @@ pub struct NmSsc {
     scratch: Vec<[f64; 2]>,
     resid: Vec<f64>,
     dedup: Dedup,
+    route: Route,
 }
 
 impl NmSsc {
@@ -153,6 +155,14 @@ impl NmSsc {
     pub fn new(p: &Params) -> Self {
         let t = p.cfg.tunables();
         let filter = SafetyFilter::new(p).with_kept_sides(true);
+        // The pull to the slot goes round the map's obstacles the way gradient's does: the
+        // centre follows the way and the look-ahead point, ℓ ahead, keeps the barrier's
+        // clearance, so the way keeps clearance + 2ℓ.
+        let route = Route::new(
+            &p.obstacles,
+            filter.clearance() + 2.0 * filter.lookahead(),
+            ROUTE_EXTRA_M,
+        );
         Self {
             robots: p.robots as usize,
             omega0: p.cfg.omega0,
@@ -187,6 +197,7 @@ impl NmSsc {
             scratch: Vec::with_capacity(MAX_ROBOTS + 1),
             resid: vec![0.0; MAX_ROBOTS + 1],
             dedup: Dedup::default(),
+            route,
         }
     }
 
@@ -458,13 +469,18 @@ impl Controller for NmSsc {
             u_coop = [u_coop[0] + gather[0], u_coop[1] + gather[1]];
         }
         if let Some((_, slot)) = slot {
-            let pull = clamp_norm(
+            // Straight at the slot where nothing is in the way, else at the first corner of
+            // the way round, as fast as the whole way's length asks.
+            let leg = self.route.leg(pos, slot);
+            let pull = if leg.round {
+                leg.velocity(pos, self.pull * leg.length)
+            } else {
                 [
                     self.pull * (slot[0] - pos[0]),
                     self.pull * (slot[1] - pos[1]),
-                ],
-                self.v_max,
-            );
+                ]
+            };
+            let pull = clamp_norm(pull, self.v_max);
             u_coop = [u_coop[0] + pull[0], u_coop[1] + pull[1]];
         }
         let u_coop = deadband(u_coop, self.pull * DEADBAND_M);
@@ -726,5 +742,68 @@ mod tests {
             .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
             .sum();
         assert!(travel < 0.01, "{travel}");
+    }
+
+    /// The pull to the slot goes round the map: a robot inside a cup that opens east, whose
+    /// three teammates sit at the peak west of it, reporting it as their estimate, leaves the
+    /// cup and reaches them by the way round; pulled straight at its slot it would slide along
+    /// the cup's back into a corner and stay there. With nothing in the way it goes straight.
+    #[test]
+    fn the_pull_to_the_slot_goes_round_the_map() {
+        use ipc_types::scenario::Obstacle;
+        let peak = [-2.0, 0.0];
+        let f = |p: [f64; 2]| 10.0 - 0.5 * ((p[0] - peak[0]).powi(2) + (p[1] - peak[1]).powi(2));
+        let rect = |min: [f64; 2], max: [f64; 2]| Obstacle::Rect { min, max };
+        let cup = vec![
+            rect([-0.9, -1.2], [-0.8, 1.2]),
+            rect([-0.9, 1.1], [0.6, 1.2]),
+            rect([-0.9, -1.2], [0.6, -1.1]),
+        ];
+        let inside = |p: &[f64; 3]| {
+            cup.iter().any(|o| match o {
+                Obstacle::Rect { min, max } => {
+                    p[0] > min[0] && p[0] < max[0] && p[1] > min[1] && p[1] < max[1]
+                }
+                Obstacle::Circle { .. } => false,
+            })
+        };
+        let run = |obstacles: Vec<Obstacle>| {
+            let mut p = params(true);
+            p.robots = 4;
+            p.obstacles = obstacles;
+            let mut c = NmSsc::new(&p);
+            let mut pose = [0.0, 0.0, std::f64::consts::PI];
+            let mut path = Vec::new();
+            for k in 0..3000u64 {
+                let mates: Vec<Neighbour> = [[-2.0, 0.3], [-2.3, -0.2], [-1.8, -0.3]]
+                    .iter()
+                    .zip(1u32..)
+                    .map(|(&q, id)| Neighbour {
+                        tick: k,
+                        light: f(q),
+                        ..neighbour(id, q, Some(peak))
+                    })
+                    .collect();
+                let own = [pose[0], pose[1]];
+                let out = c.step(
+                    &sense(k, pose, f(own) + 2.0, 2.0),
+                    &mates,
+                    &FixedClock(k as f64 * 0.01),
+                );
+                pose = crate::controller::safety::advance(pose, out.v, out.omega, 0.01);
+                path.push(pose);
+            }
+            path
+        };
+        let near_peak = |p: &[f64; 3]| (p[0] - peak[0]).hypot(p[1] - peak[1]) < 0.6;
+        let walled = run(cup.clone());
+        // It never enters the cup's walls, leaves by its mouth and ends with its team.
+        assert!(walled.iter().all(|p| !inside(p)));
+        assert!(walled.iter().any(|p| p[0] > 0.6), "left by the mouth");
+        assert!(near_peak(walled.last().unwrap()), "{:?}", walled.last());
+        // In the open it goes nearly straight there.
+        let open = run(Vec::new());
+        assert!(near_peak(open.last().unwrap()), "{:?}", open.last());
+        assert!(open.iter().all(|p| p[1].abs() < 0.8), "straight");
     }
 }
