@@ -27,8 +27,9 @@
 //!    share of the team estimate follows W-MSR over the neighbours' reported shares, pulled
 //!    towards its own estimate with time constant `estimate_tau_s`, less for a vaguer fit
 //!    ([`SharedEstimate`], [`innovation`]). The robot is pulled, with gain `consensus_gain`,
-//!    to its slot of the team's formation round the shared estimate ([`Formation`]); the pull
-//!    is added to the ESC command as a velocity of the control point. A robot with no
+//!    to its slot of the team's formation round the shared estimate ([`Formation`]), by the
+//!    way round the map's obstacles where the straight line is blocked ([`Route`], not in the
+//!    paper); the pull is added to the ESC command as a velocity of the control point. A robot with no
 //!    estimate at all, on a field flat to its own fit, stays within hearing of the team and
 //!    climbs the team's slope with it ([`NmSsc::gather`]).
 //! 4. The sum passes the safety filter ([`SafetyFilter`]) before it becomes (v, ω).

@@ -1,6 +1,6 @@
-//! The way to a goal round the map's obstacles: gradient's nominal pull heads for the first
-//! corner of the shortest path to its slot instead of straight at it where the straight line
-//! is blocked (docs/controllers.md, gradient).
+//! The way to a goal round the map's obstacles: gradient's nominal pull, and nm-ssc's pull to
+//! its slot, head for the first corner of the shortest path to the goal instead of straight
+//! at it where the straight line is blocked (docs/controllers.md, gradient and nm-ssc step 6).
 //!
 //! The safety filter keeps a robot out of an obstacle and slides it along the surface, but a
 //! slide is local: a goal straight behind a long wall leaves a robot at the wall's face,
