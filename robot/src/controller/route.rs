@@ -25,7 +25,7 @@ pub const SWITCH_M: f64 = 0.2;
 
 /// How much more than the margin (metres) the straight line must keep before a robot on its
 /// way round a corner takes it.
-pub const RESUME_M: f64 = 0.05;
+pub const RESUME_M: f64 = 0.15;
 
 /// A robot this close (metres) to a node is there.
 pub const REACHED_M: f64 = 0.05;
@@ -412,5 +412,39 @@ mod tests {
         let mut r = Route::new(&[wall()], 0.2, 0.1);
         let leg = r.leg([0.0, -1.0], [0.0, 0.3]);
         assert_eq!(leg.to, [0.0, 0.3]);
+    }
+
+    /// Round a wall's end, a robot on its way to the corner keeps heading for it until the
+    /// straight line to its goal clears the margin by [`RESUME_M`]: a robot just past the end
+    /// of a wall whose goal lies back along it (`notch-lamp-8`) used to take the straight line
+    /// as soon as it cleared by 5 cm, turn back into the blocked side and flip every few ticks.
+    #[test]
+    fn a_robot_going_round_a_corner_keeps_heading_for_it_until_the_straight_line_clears_well() {
+        let w = Obstacle::Rect {
+            min: [0.0, 0.1],
+            max: [1.3, 0.25],
+        };
+        let margin = 0.1;
+        let mut route = Route::new(std::slice::from_ref(&w), margin, 0.15);
+        let goal = [0.78, -0.3];
+        // North of the wall the straight line is blocked: round, by the east end.
+        let first = route.leg([1.0, 0.6], goal);
+        assert!(first.round && first.to[0] > 1.3, "{first:?}");
+        // The robot's points below the wall's east end, by how far the line to the goal clears.
+        let clear = |p: [f64; 2]| segment_distance(&w, p, goal);
+        let at = |extra: f64| {
+            (0..2000)
+                .map(|k| [1.3 + k as f64 * 0.0005, 0.05])
+                .find(|&p| clear(p) > margin + extra)
+                .expect("a point that clears")
+        };
+        // Clear of the margin by 10 cm: still heading for the corner.
+        let near = route.leg(at(0.10), goal);
+        assert!(near.round, "{near:?}");
+        // Clear by more than RESUME_M: straight.
+        let far = route.leg(at(RESUME_M + 0.01), goal);
+        assert!(!far.round, "{far:?}");
+        // Once straight, the line is blocked again only below the margin itself.
+        assert!(!route.leg(at(0.01), goal).round);
     }
 }
