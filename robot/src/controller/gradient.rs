@@ -1756,13 +1756,7 @@ impl Gradient {
         let t = p.cfg.tunables();
         let filter = SafetyFilter::new(p).with_reversing(true);
         let formation = Formation::new(filter.crowd_spacing());
-        // The centre follows the way; the look-ahead point, ℓ ahead of it, keeps the
-        // barrier's clearance + ℓ: so the way keeps clearance + 2ℓ.
-        let route = Route::new(
-            &p.obstacles,
-            filter.clearance() + 2.0 * filter.lookahead(),
-            ROUTE_EXTRA_M,
-        );
+        let route = Route::for_filter(&p.obstacles, &filter, ROUTE_EXTRA_M);
         Self {
             f: p.cfg.resilience_f as usize,
             cancel: p.cfg.noise_cancellation,

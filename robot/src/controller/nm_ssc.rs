@@ -156,14 +156,8 @@ impl NmSsc {
     pub fn new(p: &Params) -> Self {
         let t = p.cfg.tunables();
         let filter = SafetyFilter::new(p).with_kept_sides(true);
-        // The pull to the slot goes round the map's obstacles the way gradient's does: the
-        // centre follows the way and the look-ahead point, ℓ ahead, keeps the barrier's
-        // clearance, so the way keeps clearance + 2ℓ.
-        let route = Route::new(
-            &p.obstacles,
-            filter.clearance() + 2.0 * filter.lookahead(),
-            ROUTE_EXTRA_M,
-        );
+        // The pull to the slot goes round the map's obstacles the way gradient's does.
+        let route = Route::for_filter(&p.obstacles, &filter, ROUTE_EXTRA_M);
         Self {
             robots: p.robots as usize,
             omega0: p.cfg.omega0,

@@ -15,6 +15,8 @@
 
 use ipc_types::scenario::Obstacle;
 
+use super::safety::SafetyFilter;
+
 /// Points round a disc obstacle.
 const DISC_POINTS: usize = 8;
 
@@ -67,6 +69,17 @@ impl Leg {
 }
 
 impl Route {
+    /// The way round `obstacles` for a robot steered through `filter`: the centre follows the
+    /// way and the look-ahead point, ℓ ahead of it, keeps the barrier's clearance, so the way
+    /// keeps clearance + 2ℓ; nodes lie `extra` beyond that.
+    pub fn for_filter(obstacles: &[Obstacle], filter: &SafetyFilter, extra: f64) -> Self {
+        Self::new(
+            obstacles,
+            filter.clearance() + 2.0 * filter.lookahead(),
+            extra,
+        )
+    }
+
     /// The visibility graph of `obstacles` for a robot that keeps `margin` (metres, between
     /// the obstacle's surface and the point it steers) from them: segments keep `margin`,
     /// nodes lie `margin + extra` out.
