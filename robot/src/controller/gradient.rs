@@ -738,10 +738,6 @@ pub struct Peak {
     pub model: Quad,
 }
 
-/// How much farther out than the way's margin its corners lie (metres), so that a robot
-/// heading for a corner does not brush the obstacle's barrier on the way ([`Route`]).
-pub const ROUTE_EXTRA_M: f64 = 0.15;
-
 /// How far up the slope (metres) the point lies that an ascending robot finds its way round
 /// obstacles to ([`Route`]).
 pub const ASCENT_REACH_M: f64 = 1.0;
@@ -1756,7 +1752,7 @@ impl Gradient {
         let t = p.cfg.tunables();
         let filter = SafetyFilter::new(p).with_reversing(true);
         let formation = Formation::new(filter.crowd_spacing());
-        let route = Route::for_filter(&p.obstacles, &filter, ROUTE_EXTRA_M);
+        let route = Route::for_filter(&p.obstacles, &filter);
         Self {
             f: p.cfg.resilience_f as usize,
             cancel: p.cfg.noise_cancellation,

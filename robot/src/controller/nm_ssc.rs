@@ -41,7 +41,7 @@ use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
     clamp_norm, deadband, fit_plane, trim, Formation, NoiseLevel, Plane, QuadFit, DEADBAND_M,
-    MISFIT_RATIO, OWN, ROUTE_EXTRA_M,
+    MISFIT_RATIO, OWN,
 };
 use super::route::Route;
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
@@ -157,7 +157,7 @@ impl NmSsc {
         let t = p.cfg.tunables();
         let filter = SafetyFilter::new(p).with_kept_sides(true);
         // The pull to the slot goes round the map's obstacles the way gradient's does.
-        let route = Route::for_filter(&p.obstacles, &filter, ROUTE_EXTRA_M);
+        let route = Route::for_filter(&p.obstacles, &filter);
         Self {
             robots: p.robots as usize,
             omega0: p.cfg.omega0,
@@ -465,7 +465,9 @@ impl Controller for NmSsc {
         }
         if let Some((_, slot)) = slot {
             // Straight at the slot where nothing is in the way, else at the first corner of
-            // the way round, as fast as the whole way's length asks.
+            // the way round, as fast as the whole way's length asks. The straight pull keeps
+            // its own formula, not `leg.velocity`, whose rounding differs: so a run whose
+            // lines are all free repeats the straight pull's runs bit for bit.
             let leg = self.route.leg(pos, slot);
             let pull = if leg.round {
                 leg.velocity(pos, self.pull * leg.length)
@@ -754,14 +756,7 @@ mod tests {
             rect([-0.9, 1.1], [0.6, 1.2]),
             rect([-0.9, -1.2], [0.6, -1.1]),
         ];
-        let inside = |p: &[f64; 3]| {
-            cup.iter().any(|o| match o {
-                Obstacle::Rect { min, max } => {
-                    p[0] > min[0] && p[0] < max[0] && p[1] > min[1] && p[1] < max[1]
-                }
-                Obstacle::Circle { .. } => false,
-            })
-        };
+        let inside = |p: &[f64; 3]| cup.iter().any(|o| o.signed_distance([p[0], p[1]]) < 0.0);
         let run = |obstacles: Vec<Obstacle>| {
             let mut p = params(true);
             p.robots = 4;

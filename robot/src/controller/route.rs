@@ -29,6 +29,10 @@ pub const SWITCH_M: f64 = 0.2;
 /// way round a corner takes it.
 pub const RESUME_M: f64 = 0.15;
 
+/// How much farther out than the way's margin its corners lie (metres), so that a robot
+/// heading for a corner does not brush the obstacle's barrier on the way.
+pub const ROUTE_EXTRA_M: f64 = 0.15;
+
 /// A robot this close (metres) to a node is there.
 pub const REACHED_M: f64 = 0.05;
 
@@ -71,12 +75,12 @@ impl Leg {
 impl Route {
     /// The way round `obstacles` for a robot steered through `filter`: the centre follows the
     /// way and the look-ahead point, ℓ ahead of it, keeps the barrier's clearance, so the way
-    /// keeps clearance + 2ℓ; nodes lie `extra` beyond that.
-    pub fn for_filter(obstacles: &[Obstacle], filter: &SafetyFilter, extra: f64) -> Self {
+    /// keeps clearance + 2ℓ; nodes lie [`ROUTE_EXTRA_M`] beyond that.
+    pub fn for_filter(obstacles: &[Obstacle], filter: &SafetyFilter) -> Self {
         Self::new(
             obstacles,
             filter.clearance() + 2.0 * filter.lookahead(),
-            extra,
+            ROUTE_EXTRA_M,
         )
     }
 
