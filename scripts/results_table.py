@@ -99,6 +99,10 @@ def main():
         ("bay-quad-6", "held out, ninth set"),
         ("zigzag-gauss-10", "held out, ninth set"),
         ("pillar-lamp-4", "held out, ninth set"),
+        ("ring-gauss-8", "held out, tenth set"),
+        ("maze-lamp-6", "held out, tenth set"),
+        ("far-disc-9", "held out, tenth set"),
+        ("corner-quad-5", "held out, tenth set"),
     ]
     if untuned_seeds and any((base / u).exists() for u, _ in untuned):
         body += [
@@ -108,7 +112,7 @@ def main():
             f"Seeds {untuned_seeds} of each scenario file in `scenarios/` (lockstep, release "
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
-            "written and frozen before any controller ran on them (nine sets, each written "
+            "written and frozen before any controller ran on them (ten sets, each written "
             "before the revision that first ran it). This revision's changes, nm-ssc's pull to "
             "its slot round the map's obstacles (docs/controllers.md §3 step 6) and a wider "
             "band before the way round takes the straight line again (`RESUME_M`, §4), were "
