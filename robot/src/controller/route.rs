@@ -29,6 +29,12 @@ pub const SWITCH_M: f64 = 0.2;
 /// way round a corner takes it.
 pub const RESUME_M: f64 = 0.15;
 
+/// How much more than the margin (metres) the straight line to the next corner of the way
+/// must keep before a robot heading for a corner skips it: the skip is taken back only where
+/// that line no longer keeps the margin itself, and a robot whose noisy position decided it
+/// afresh each tick turned back and forth at the corner (`maze-lamp-6`).
+pub const ADVANCE_M: f64 = 0.15;
+
 /// How much farther out than the way's margin its corners lie (metres), so that a robot
 /// heading for a corner does not brush the obstacle's barrier on the way.
 pub const ROUTE_EXTRA_M: f64 = 0.15;
@@ -247,7 +253,13 @@ impl Route {
             let through =
                 self.to_goal[k] - dist(self.nodes[k], self.nodes[pick]) - self.to_goal[pick];
             let c = cost(self, k);
-            if k != pick && through.abs() > 1e-9 && c <= length + SWITCH_M {
+            let keep = if through.abs() > 1e-9 {
+                c <= length + SWITCH_M
+            } else {
+                // The same way, past the kept corner: skip it only with room to spare.
+                c.is_finite() && !self.segment_keeps(from, self.nodes[pick], self.free + ADVANCE_M)
+            };
+            if k != pick && keep {
                 (pick, length) = (k, c);
             }
         }
@@ -463,5 +475,71 @@ mod tests {
         assert!(!far.round, "{far:?}");
         // Once straight, the line is blocked again only below the margin itself.
         assert!(!route.leg(at(0.01), goal).round);
+    }
+
+    /// A robot heading for a corner skips it for the next corner of its way only once the
+    /// line to that corner keeps [`ADVANCE_M`] more than the margin; back it goes only where
+    /// that line no longer keeps the margin. `maze-lamp-6`: a robot just off the outer corner
+    /// of a wall, where the line to the wall's far corner cleared the margin by millimetres,
+    /// headed for the far corner and for the near one on alternate ticks, as position noise
+    /// put it on one side of the margin or the other, and stayed there for the run.
+    #[test]
+    fn a_robot_skips_a_corner_only_with_room_and_does_not_flip_on_position_noise() {
+        // `maze-lamp-6`'s corridor: two walls open to the east, closed at the west.
+        let w = Obstacle::Rect {
+            min: [-0.5, 0.45],
+            max: [1.0, 0.6],
+        };
+        let maze = [
+            w.clone(),
+            Obstacle::Rect {
+                min: [-0.5, -0.6],
+                max: [1.0, -0.45],
+            },
+            Obstacle::Rect {
+                min: [-0.5, -0.45],
+                max: [-0.35, 0.45],
+            },
+        ];
+        let margin = 0.085;
+        let fresh = || Route::new(&maze, margin, 0.15);
+        let goal = [0.2, 0.0];
+        // West of the corridor: round the north wall's west end first.
+        let mut route = fresh();
+        let first = route.leg([-0.8, 0.3], goal);
+        assert!(
+            first.round && first.to[0] < -0.5 && first.to[1] > 0.6,
+            "{first:?}"
+        );
+        let near_corner = first.to;
+        let far_corner = [1.0 + margin + 0.15, 0.6 + margin + 0.15];
+        // Points just off the north wall's west end whose line to the far corner keeps the
+        // margin by `extra` (searched along a vertical line at x = -0.6).
+        let clear = |p: [f64; 2]| segment_distance(&w, p, far_corner);
+        let at = |extra: f64| {
+            (0..4000)
+                .map(|k| [-0.6, 0.6 + k as f64 * 0.0001])
+                .find(|&p| clear(p) > margin + extra)
+                .expect("a point that clears")
+        };
+        let (above, below) = (at(0.003), at(-0.003));
+        // Position noise of a few millimetres either side of the margin, tick after tick:
+        // the robot keeps heading for the near corner.
+        for _ in 0..10 {
+            for p in [above, below] {
+                let leg = route.leg(p, goal);
+                assert_eq!(leg.to, near_corner, "{p:?} {leg:?}");
+            }
+        }
+        // With room to spare it heads on to the far corner, and a few millimetres back do
+        // not turn it back.
+        let skip = route.leg(at(ADVANCE_M + 0.005), goal);
+        assert_eq!(skip.to, far_corner, "{skip:?}");
+        assert_eq!(route.leg(at(ADVANCE_M - 0.005), goal).to, far_corner);
+        assert_eq!(route.leg(above, goal).to, far_corner);
+        // Where that line no longer keeps the margin, back to the near corner.
+        assert_eq!(route.leg(below, goal).to, near_corner);
+        // A robot new to the way (heading for nothing yet) takes the way the margin allows.
+        assert_eq!(fresh().leg(above, goal).to, far_corner);
     }
 }
