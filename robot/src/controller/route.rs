@@ -30,10 +30,18 @@ pub const SWITCH_M: f64 = 0.2;
 pub const RESUME_M: f64 = 0.15;
 
 /// How much more than the margin (metres) the straight line to the next corner of the way
-/// must keep before a robot heading for a corner skips it: the skip is taken back only where
-/// that line no longer keeps the margin itself, and a robot whose noisy position decided it
-/// afresh each tick turned back and forth at the corner (`maze-lamp-6`).
-pub const ADVANCE_M: f64 = 0.15;
+/// must keep before a robot heading for a corner skips it (taken back only where that line
+/// keeps [`HOLD_M`] less than the margin): a robot whose noisy position decided it afresh each
+/// tick turned back and forth at the corner (`maze-lamp-6`). Not more: round a disc the
+/// way's sides keep only 15 cm more than the margin, and robots crowding one of its corners,
+/// none within [`REACHED_M`] of it, waited there for the run (`far-disc-9` with 15 cm).
+pub const ADVANCE_M: f64 = 0.075;
+
+/// How much less than the margin (metres) the line to the corner a robot heads for may keep
+/// before the robot gives that corner up: turning towards a corner it has just chosen, a
+/// robot can drift towards the obstacle it is going round, and giving the corner up at the
+/// margin itself brought the flip of [`ADVANCE_M`] back a few ticks later.
+pub const HOLD_M: f64 = 0.075;
 
 /// How much farther out than the way's margin its corners lie (metres), so that a robot
 /// heading for a corner does not brush the obstacle's barrier on the way.
@@ -223,14 +231,15 @@ impl Route {
             }
         }
         // A node the robot is at is no place to head for: it heads on from there.
-        let cost = |r: &Self, i: usize| -> f64 {
+        let cost_keeping = |r: &Self, i: usize, keep: f64| -> f64 {
             let there = dist(from, r.nodes[i]) < REACHED_M;
-            if !there && r.to_goal[i].is_finite() && r.segment_free(from, r.nodes[i]) {
+            if !there && r.to_goal[i].is_finite() && r.segment_keeps(from, r.nodes[i], keep) {
                 dist(from, r.nodes[i]) + r.to_goal[i]
             } else {
                 f64::INFINITY
             }
         };
+        let cost = |r: &Self, i: usize| cost_keeping(r, i, r.free);
         // Of ways equally short, the one whose next node is furthest along: a robot at a node
         // heads on to the next.
         let mut best: Option<(usize, f64)> = None;
@@ -252,7 +261,8 @@ impl Route {
             // at it): then it is the same way, further on, and it is taken.
             let through =
                 self.to_goal[k] - dist(self.nodes[k], self.nodes[pick]) - self.to_goal[pick];
-            let c = cost(self, k);
+            // The kept node stays reachable while its line keeps HOLD_M less than the margin.
+            let c = cost_keeping(self, k, self.free - HOLD_M);
             let keep = if through.abs() > 1e-9 {
                 c <= length + SWITCH_M
             } else {
@@ -479,10 +489,11 @@ mod tests {
 
     /// A robot heading for a corner skips it for the next corner of its way only once the
     /// line to that corner keeps [`ADVANCE_M`] more than the margin; back it goes only where
-    /// that line no longer keeps the margin. `maze-lamp-6`: a robot just off the outer corner
-    /// of a wall, where the line to the wall's far corner cleared the margin by millimetres,
-    /// headed for the far corner and for the near one on alternate ticks, as position noise
-    /// put it on one side of the margin or the other, and stayed there for the run.
+    /// that line keeps [`HOLD_M`] less than the margin. `maze-lamp-6`: a robot just off the
+    /// outer corner of a wall, where the line to the wall's far corner cleared the margin by
+    /// millimetres, headed for the far corner and for the near one on alternate ticks, as
+    /// position noise put it on one side of the margin or the other, and stayed there for the
+    /// run.
     #[test]
     fn a_robot_skips_a_corner_only_with_room_and_does_not_flip_on_position_noise() {
         // `maze-lamp-6`'s corridor: two walls open to the east, closed at the west.
@@ -518,7 +529,7 @@ mod tests {
         let clear = |p: [f64; 2]| segment_distance(&w, p, far_corner);
         let at = |extra: f64| {
             (0..4000)
-                .map(|k| [-0.6, 0.6 + k as f64 * 0.0001])
+                .map(|k| [-0.6, 0.5 + k as f64 * 0.0001])
                 .find(|&p| clear(p) > margin + extra)
                 .expect("a point that clears")
         };
@@ -537,8 +548,11 @@ mod tests {
         assert_eq!(skip.to, far_corner, "{skip:?}");
         assert_eq!(route.leg(at(ADVANCE_M - 0.005), goal).to, far_corner);
         assert_eq!(route.leg(above, goal).to, far_corner);
-        // Where that line no longer keeps the margin, back to the near corner.
-        assert_eq!(route.leg(below, goal).to, near_corner);
+        assert_eq!(route.leg(below, goal).to, far_corner);
+        // Heading for it, the robot gives the far corner up only where the line keeps HOLD_M
+        // less than the margin (its turn towards the corner moved it that way).
+        assert_eq!(route.leg(at(-HOLD_M + 0.005), goal).to, far_corner);
+        assert_eq!(route.leg(at(-HOLD_M - 0.005), goal).to, near_corner);
         // A robot new to the way (heading for nothing yet) takes the way the margin allows.
         assert_eq!(fresh().leg(above, goal).to, far_corner);
     }
