@@ -113,12 +113,11 @@ def main():
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
             "written and frozen before any controller ran on them (ten sets, each written "
-            "before the revision that first ran it). This revision's changes, nm-ssc's pull to "
-            "its slot round the map's obstacles (docs/controllers.md §3 step 6) and a wider "
-            "band before the way round takes the straight line again (`RESUME_M`, §4), were "
-            "tried on held-out scenarios before they were kept: the first on eleven of the "
-            "first eight sets, the second on `notch-lamp-8` of the ninth, whose first run was "
-            "blind (docs/results.md, discussion).",
+            "before the revision that first ran it). This revision's change, a way round that "
+            "skips a corner only with room to spare and gives one up only when clearly blocked "
+            "(`ADVANCE_M`, `HOLD_M`, docs/controllers.md §4), was found on `maze-lamp-6` of the "
+            "tenth set after that set's blind first run, and chosen between two versions on its "
+            "`far-disc-9` (docs/results.md, discussion).",
         ]
         for u, role in untuned:
             if (base / u).exists():
