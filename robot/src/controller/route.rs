@@ -256,7 +256,7 @@ impl Route {
             self.heading_for = None;
             return straight;
         };
-        if let Some(k) = self.heading_for {
+        if let Some(k) = self.heading_for.filter(|&k| k != pick) {
             // The best way may lead through the kept node itself (the robot is past it or
             // at it): then it is the same way, further on, and it is taken.
             let through =
@@ -269,7 +269,7 @@ impl Route {
                 // The same way, past the kept corner: skip it only with room to spare.
                 c.is_finite() && !self.segment_keeps(from, self.nodes[pick], self.free + ADVANCE_M)
             };
-            if k != pick && keep {
+            if keep {
                 (pick, length) = (k, c);
             }
         }
@@ -513,7 +513,7 @@ mod tests {
             },
         ];
         let margin = 0.085;
-        let fresh = || Route::new(&maze, margin, 0.15);
+        let fresh = || Route::new(&maze, margin, ROUTE_EXTRA_M);
         let goal = [0.2, 0.0];
         // West of the corridor: round the north wall's west end first.
         let mut route = fresh();
@@ -523,7 +523,8 @@ mod tests {
             "{first:?}"
         );
         let near_corner = first.to;
-        let far_corner = [1.0 + margin + 0.15, 0.6 + margin + 0.15];
+        let out = margin + ROUTE_EXTRA_M;
+        let far_corner = [1.0 + out, 0.6 + out];
         // Points just off the north wall's west end whose line to the far corner keeps the
         // margin by `extra` (searched along a vertical line at x = -0.6).
         let clear = |p: [f64; 2]| segment_distance(&w, p, far_corner);
