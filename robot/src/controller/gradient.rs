@@ -1810,7 +1810,7 @@ impl Gradient {
 /// Where the straight line from `pos` to a point [`ASCENT_REACH_M`] up the slope `g` passes an
 /// obstacle of `route`: the first leg of the way round it; `None` where that line is free or
 /// `g` gives no direction.
-fn way_round_up(route: &mut Route, pos: [f64; 2], g: [f64; 2]) -> Option<Leg> {
+pub(super) fn way_round_up(route: &mut Route, pos: [f64; 2], g: [f64; 2]) -> Option<Leg> {
     let n = g[0].hypot(g[1]);
     if !(n > 0.0 && n.is_finite()) {
         return None;

@@ -40,8 +40,8 @@ use super::esc::phase;
 use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
-    clamp_norm, deadband, fit_plane, trim, Formation, NoiseLevel, Plane, QuadFit, DEADBAND_M,
-    MISFIT_RATIO, OWN,
+    clamp_norm, deadband, fit_plane, trim, way_round_up, Formation, NoiseLevel, Plane, QuadFit,
+    DEADBAND_M, MISFIT_RATIO, OWN,
 };
 use super::route::Route;
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
@@ -83,6 +83,10 @@ pub const UNSETTLE_Z: f64 = 1.0;
 /// team exploring a field too flat to read stays within hearing of whoever finds the source
 /// ([`NmSsc::gather`]).
 pub const TETHER_M: f64 = 1.0;
+
+/// A robot that has heard no neighbour for this long (seconds) and has no peak of its own has
+/// nothing to confirm the team's estimate it holds: it seeks as one with no estimate does.
+pub const LONELY_S: f64 = 1.0;
 
 /// How fast, m/s, a robot with no estimate moves up the team's slope ([`NmSsc::gather`]).
 pub const TEAM_ASCENT_M_S: f64 = 0.3;
@@ -149,6 +153,7 @@ pub struct NmSsc {
     resid: Vec<f64>,
     dedup: Dedup,
     route: Route,
+    heard_tick: u64,
 }
 
 impl NmSsc {
@@ -193,6 +198,7 @@ impl NmSsc {
             resid: vec![0.0; MAX_ROBOTS + 1],
             dedup: Dedup::default(),
             route,
+            heard_tick: 0,
         }
     }
 
@@ -394,15 +400,33 @@ impl Controller for NmSsc {
             shared
         };
 
+        // A robot cut off from everyone (walls occlude links), with no peak of its own, has
+        // nothing that confirms the team's estimate it holds, which may have been some
+        // neighbour's early mistake: it keeps its share to report, but seeks on its own — no
+        // slot, the full dither — until it hears someone again or finds a peak.
+        if neighbours
+            .iter()
+            .any(|nb| sense.tick.saturating_sub(nb.tick) <= SILENT_AFTER_TICKS)
+        {
+            self.heard_tick = sense.tick;
+        }
+        let lonely = peak.is_none()
+            && (sense.tick.saturating_sub(self.heard_tick) as f64) * sense.dt_s >= LONELY_S;
+        if lonely {
+            self.sigma = 1.0;
+            self.settled = false;
+        }
+        let shared_for_slot = if lonely { None } else { shared };
+
         // Where the robot is to settle: its slot of the team's formation round the shared
         // estimate.
-        let slot = shared.map(|x| (x, self.formation.slot(pos, neighbours, x)));
+        let slot = shared_for_slot.map(|x| (x, self.formation.slot(pos, neighbours, x)));
 
         // The modified dither's shrink factor, from the gradient (in metres: the distance to
         // the peak it implies) beyond what the robot's slot implies — the team's estimate
         // standing in for the peak while the own fit has none; held while there is neither,
         // and latched at zero once the robot has settled until it is pushed well away.
-        if let Some(at) = peak.map(|p| p.at).or(shared) {
+        if let Some(at) = peak.map(|p| p.at).or(shared_for_slot) {
             // The Newton step of the model from here, |H⁻¹ ĝ|: the distance to its peak.
             let d = (at[0] - pos[0]).hypot(at[1] - pos[1]);
             let slot_d = slot.map_or(0.0, |(x, sl)| (sl[0] - x[0]).hypot(sl[1] - x[1]));
@@ -452,7 +476,21 @@ impl Controller for NmSsc {
         };
         let v = v.clamp(-self.v_max, self.v_max);
         let omega = omega.clamp(-self.omega_max, self.omega_max);
-        let u_esc = self.filter.to_u(sense.pose, v, omega);
+        let mut u_esc = self.filter.to_u(sense.pose, v, omega);
+        let mut routed = false;
+        // No slot to head for, and the slope of the own running fit leads into an obstacle:
+        // the way round it, as gradient's lone robot takes, at the ESC command's speed or the
+        // slope's, whichever is more (the straight climb presses into the obstacle's face).
+        if slot.is_none() {
+            if let Some(q) = self.fit.model() {
+                let g = q.gradient(pos);
+                if let Some(leg) = way_round_up(&mut self.route, pos, g) {
+                    let speed = u_esc[0].hypot(u_esc[1]).max(self.pull * g[0].hypot(g[1]));
+                    u_esc = clamp_norm(leg.velocity(pos, speed), self.v_max);
+                    routed = true;
+                }
+            }
+        }
 
         // The pull towards the shared estimate (on the centre, not the look-ahead point, so
         // that a robot at the estimate can turn on the spot without being dragged round it),
@@ -482,6 +520,7 @@ impl Controller for NmSsc {
         }
         let u_coop = deadband(u_coop, self.pull * DEADBAND_M);
         let u_nom = [u_esc[0] + u_coop[0], u_esc[1] + u_coop[1]];
+        self.filter.steered_by_route(routed);
         let out = self.filter.filter(sense, neighbours, u_nom);
         self.last_v = out.v;
         Output {

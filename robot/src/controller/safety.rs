@@ -290,6 +290,9 @@ pub struct SafetyFilter {
     dir: f64,
     /// Keep the side of a detour round a map obstacle ([`SafetyFilter::with_kept_sides`]).
     keep_sides: bool,
+    /// This tick's nominal follows a way round the map ([`SafetyFilter::steered_by_route`]):
+    /// the way has chosen the side, and no kept side overrides it.
+    routed: bool,
     /// Per map obstacle, the side (±1, 0 for none yet) the robot slides round it to, kept
     /// while the robot stays near it ([`DETOUR_RELEASE_M`]).
     sides: Vec<f64>,
@@ -322,6 +325,7 @@ impl SafetyFilter {
             reversing: false,
             dir: 1.0,
             keep_sides: false,
+            routed: false,
             sides: vec![0.0; p.obstacles.len()],
             at_q: Vec::with_capacity(p.obstacles.len()),
         }
@@ -389,6 +393,15 @@ impl SafetyFilter {
     pub fn with_kept_sides(mut self, on: bool) -> Self {
         self.keep_sides = on;
         self
+    }
+
+    /// Whether the next [`filter`](Self::filter)'s nominal follows a way round the map
+    /// ([`Route`](super::route::Route)). The way has chosen the side of each obstacle, so the
+    /// filter then turns along an obstacle as one without kept sides does, and forgets the
+    /// sides it kept: a side kept from before, against the way's, would cancel the way's
+    /// velocity and leave the robot at rest against the obstacle.
+    pub fn steered_by_route(&mut self, on: bool) {
+        self.routed = on;
     }
 
     /// +1 when the control point is ahead of the centre, −1 when it is behind (reversing).
@@ -623,7 +636,7 @@ impl SafetyFilter {
     fn detour(&mut self, sense: &Sense<'_>, q: [f64; 2], u_nom: [f64; 2]) -> [f64; 2] {
         let mut u = u_nom;
         let speed = u_nom[0].hypot(u_nom[1]);
-        let (clearance, ell, keep) = (self.clearance, self.ell, self.keep_sides);
+        let (clearance, ell, keep) = (self.clearance, self.ell, self.keep_sides && !self.routed);
         let mut turn = |(d, n): (f64, [f64; 2]), kept: Option<&mut f64>| {
             let gap = d - clearance - ell;
             let into = -dot(n, u_nom);
