@@ -154,6 +154,7 @@ pub struct NmSsc {
     dedup: Dedup,
     route: Route,
     heard_tick: u64,
+    went_round: bool,
 }
 
 impl NmSsc {
@@ -199,12 +200,19 @@ impl NmSsc {
             dedup: Dedup::default(),
             route,
             heard_tick: 0,
+            went_round: false,
         }
     }
 
     /// The shrink factor σ of the last step.
     pub fn sigma(&self) -> f64 {
         self.sigma
+    }
+
+    /// Whether the last step, with no slot to head for, went round an obstacle that its own
+    /// fit's slope leads into instead of climbing straight.
+    pub fn went_round(&self) -> bool {
+        self.went_round
     }
 
     /// The robot's own running fit of the field.
@@ -520,6 +528,7 @@ impl Controller for NmSsc {
         }
         let u_coop = deadband(u_coop, self.pull * DEADBAND_M);
         let u_nom = [u_esc[0] + u_coop[0], u_esc[1] + u_coop[1]];
+        self.went_round = routed;
         self.filter.steered_by_route(routed);
         let out = self.filter.filter(sense, neighbours, u_nom);
         self.last_v = out.v;
@@ -689,6 +698,99 @@ mod tests {
             light: 1.0,
             estimate,
         }
+    }
+
+    /// A robot alone, with no estimate, east of a wall with the peak behind it: once its own
+    /// fit holds enough readings to slope, it goes round the wall (before the fit finds the
+    /// peak) instead of climbing into it; with nothing in the way it never does.
+    #[test]
+    fn a_robot_alone_goes_round_the_wall_its_own_slope_leads_into() {
+        use ipc_types::scenario::Obstacle;
+        let f = |p: [f64; 2]| 10.0 - 0.5 * ((p[0] + 2.0).powi(2) + p[1].powi(2));
+        let wall = Obstacle::Rect {
+            min: [-0.5, -0.6],
+            max: [-0.4, 0.6],
+        };
+        let run = |obstacles: Vec<Obstacle>| {
+            let mut p = params(true);
+            p.robots = 1;
+            p.obstacles = obstacles;
+            let mut c = NmSsc::new(&p);
+            let mut round = Vec::new();
+            // Readings along a small figure round the origin, as a dithering robot takes them.
+            for tick in 0..200u64 {
+                let a = tick as f64 * 0.1;
+                let own = [0.1 * a.cos(), 0.1 * (1.7 * a).sin()];
+                let pose = [own[0], own[1], a];
+                c.step(
+                    &sense(tick, pose, f(own) + 2.0, 2.0),
+                    &[],
+                    &FixedClock(tick as f64 * 0.01),
+                );
+                round.push(c.went_round());
+            }
+            (c, round)
+        };
+        let (c, round) = run(vec![wall]);
+        let slope = c.fit().model().unwrap().gradient([0.0, 0.0]);
+        assert!(
+            slope[0] < 0.0 && slope[1].abs() < -0.2 * slope[0],
+            "{slope:?}"
+        );
+        let first = round.iter().position(|r| *r).expect("goes round");
+        assert!(first > 0, "not before the fit slopes");
+        let (_, open) = run(Vec::new());
+        assert!(
+            open.iter().all(|r| !r),
+            "nothing in the way: ESC climbs straight"
+        );
+    }
+
+    /// A robot settled on the team's estimate that then hears nobody for LONELY_S, with no
+    /// peak of its own (a flat field), dithers again at full size; until then it stays settled.
+    #[test]
+    fn a_robot_that_hears_nobody_seeks_again_on_its_own() {
+        let mut p = params(true);
+        p.robots = 4;
+        let mut c = NmSsc::new(&p);
+        let x = [1.0, 0.0];
+        let mates = |tick: u64| -> Vec<Neighbour> {
+            [[1.2, 0.1], [0.85, 0.2], [0.95, -0.2]]
+                .iter()
+                .zip(1u32..)
+                .map(|(&q, id)| Neighbour {
+                    tick,
+                    light: 5.0,
+                    ..neighbour(id, q, Some(x))
+                })
+                .collect()
+        };
+        let mut pose = [0.8, -0.1, 0.0];
+        let mut step = |k: u64, heard: u64, c: &mut NmSsc| {
+            let out = c.step(
+                &sense(k, pose, 7.0, 2.0),
+                &mates(heard),
+                &FixedClock(k as f64 * 0.01),
+            );
+            pose = crate::controller::safety::advance(pose, out.v, out.omega, 0.01);
+        };
+        for k in 0..1000 {
+            step(k, k, &mut c);
+        }
+        assert_eq!(
+            c.sigma(),
+            0.0,
+            "settled in its slot round the team's estimate"
+        );
+        // The beacons stop at tick 999 (the robot keeps the last ones it had).
+        for k in 1000..1099 {
+            step(k, 999, &mut c);
+            assert_eq!(c.sigma(), 0.0, "tick {k}: still settled");
+        }
+        for k in 1099..1110 {
+            step(k, 999, &mut c);
+        }
+        assert_eq!(c.sigma(), 1.0, "nobody heard for a second: the full dither");
     }
 
     /// Without an estimate a robot keeps within TETHER_M of the centre of those it hears,

@@ -1035,6 +1035,38 @@ mod tests {
         }
     }
 
+    /// A robot by a long wall keeps the side it first slid to; a nominal that follows a way
+    /// round the map is let through to the other side ([`SafetyFilter::steered_by_route`]),
+    /// where the kept side would have turned it back.
+    #[test]
+    fn a_way_round_sets_the_side_over_a_kept_one() {
+        let wall = Obstacle::Rect {
+            min: [0.2, -1.0],
+            max: [0.35, 1.0],
+        };
+        let p = params(vec![wall]);
+        // 5 cm inside the detour range of the wall, heading along it.
+        let pose = [0.07, 0.0, std::f64::consts::FRAC_PI_2];
+        let side_after = |routed: bool| {
+            let mut f = SafetyFilter::new(&p).with_kept_sides(true);
+            // Into the wall, leaning north: the filter keeps the north side.
+            for k in 0..20u64 {
+                let out = f.filter(&sense(k, pose, &[]), &[], [0.5, 0.4]);
+                assert!(out.u[1] > 0.0, "{:?}", out.u);
+            }
+            // Then into the wall leaning south.
+            f.steered_by_route(routed);
+            f.filter(&sense(20, pose, &[]), &[], [0.3, -0.5]).u[1]
+        };
+        let kept = side_after(false);
+        assert!(
+            kept > 0.1,
+            "the kept north side turns the southward lean north: {kept}"
+        );
+        let routed = side_after(true);
+        assert!(routed < -0.1, "the way round goes south: {routed}");
+    }
+
     /// A goal straight behind a long wall and a nominal that swings from one side of it to
     /// the other (as a dither does): with kept sides the robot goes round the wall's end.
     #[test]
