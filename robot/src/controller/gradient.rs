@@ -2607,31 +2607,27 @@ mod tests {
 
     #[test]
     fn a_robot_alone_goes_round_the_wall_its_own_slope_leads_into() {
+        use crate::controller::lone_wall::{field, figure, wall};
         use crate::controller::FixedClock;
         use ipc_types::scenario::Obstacle;
         // The source is west, behind a wall 1.2 m long; the robot is alone (no neighbours, no
         // estimate) east of the wall's middle, and its own readings along a small figure
         // determine the slope.
-        let f = |p: [f64; 2]| 10.0 - 0.5 * ((p[0] + 2.0).powi(2) + p[1].powi(2));
-        let wall = Obstacle::Rect {
-            min: [-0.5, -0.6],
-            max: [-0.4, 0.6],
-        };
         let run = |obstacles: Vec<Obstacle>| {
             let mut p = params(3);
             p.obstacles = obstacles;
             let mut g = Gradient::new(&p);
             let mut modes = Vec::new();
             for tick in 0..200u64 {
-                let a = tick as f64 * 0.1;
-                let own = [0.1 * a.cos(), 0.1 * (1.7 * a).sin()];
-                let sense = sense_at(tick, own, f(own));
+                let pose = figure(tick);
+                let own = [pose[0], pose[1]];
+                let sense = sense_at(tick, own, field(own));
                 g.step(&sense, &[], &FixedClock(tick as f64 * 0.01));
                 modes.push(g.mode());
             }
             (g, modes)
         };
-        let (g, modes) = run(vec![wall]);
+        let (g, modes) = run(vec![wall()]);
         // Its own fit points west, through the wall.
         let slope = g.fit().model().unwrap().gradient([0.0, 0.0]);
         assert!(

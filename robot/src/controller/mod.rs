@@ -130,3 +130,29 @@ pub fn build(params: &Params) -> Box<dyn Controller> {
 pub fn sat(v: f64, limit: f64) -> f64 {
     v.clamp(-limit, limit)
 }
+
+/// The case both cooperative controllers' lone-robot tests use: a robot alone east of a wall,
+/// the peak behind it, its readings taken along a small figure as a dithering robot takes them.
+#[cfg(test)]
+pub(crate) mod lone_wall {
+    use ipc_types::scenario::Obstacle;
+
+    /// The field: a quadratic peak 2 m west of the origin.
+    pub fn field(p: [f64; 2]) -> f64 {
+        10.0 - 0.5 * ((p[0] + 2.0).powi(2) + p[1].powi(2))
+    }
+
+    /// A wall 1.2 m long between the origin and the peak.
+    pub fn wall() -> Obstacle {
+        Obstacle::Rect {
+            min: [-0.5, -0.6],
+            max: [-0.4, 0.6],
+        }
+    }
+
+    /// The robot's pose at `tick` on a small figure round the origin.
+    pub fn figure(tick: u64) -> [f64; 3] {
+        let a = tick as f64 * 0.1;
+        [0.1 * a.cos(), 0.1 * (1.7 * a).sin(), a]
+    }
+}

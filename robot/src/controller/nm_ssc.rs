@@ -705,25 +705,18 @@ mod tests {
     /// peak) instead of climbing into it; with nothing in the way it never does.
     #[test]
     fn a_robot_alone_goes_round_the_wall_its_own_slope_leads_into() {
+        use crate::controller::lone_wall::{field, figure, wall};
         use ipc_types::scenario::Obstacle;
-        let f = |p: [f64; 2]| 10.0 - 0.5 * ((p[0] + 2.0).powi(2) + p[1].powi(2));
-        let wall = Obstacle::Rect {
-            min: [-0.5, -0.6],
-            max: [-0.4, 0.6],
-        };
         let run = |obstacles: Vec<Obstacle>| {
             let mut p = params(true);
             p.robots = 1;
             p.obstacles = obstacles;
             let mut c = NmSsc::new(&p);
             let mut round = Vec::new();
-            // Readings along a small figure round the origin, as a dithering robot takes them.
             for tick in 0..200u64 {
-                let a = tick as f64 * 0.1;
-                let own = [0.1 * a.cos(), 0.1 * (1.7 * a).sin()];
-                let pose = [own[0], own[1], a];
+                let pose = figure(tick);
                 c.step(
-                    &sense(tick, pose, f(own) + 2.0, 2.0),
+                    &sense(tick, pose, field([pose[0], pose[1]]) + 2.0, 2.0),
                     &[],
                     &FixedClock(tick as f64 * 0.01),
                 );
@@ -731,7 +724,7 @@ mod tests {
             }
             (c, round)
         };
-        let (c, round) = run(vec![wall]);
+        let (c, round) = run(vec![wall()]);
         let slope = c.fit().model().unwrap().gradient([0.0, 0.0]);
         assert!(
             slope[0] < 0.0 && slope[1].abs() < -0.2 * slope[0],
