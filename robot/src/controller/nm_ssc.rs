@@ -31,7 +31,10 @@
 //!    way round the map's obstacles where the straight line is blocked ([`Route`], not in the
 //!    paper); the pull is added to the ESC command as a velocity of the control point. A robot with no
 //!    estimate at all, on a field flat to its own fit, stays within hearing of the team and
-//!    climbs the team's slope with it ([`NmSsc::gather`]).
+//!    climbs the team's slope with it ([`NmSsc::gather`]). A robot with no slot whose own
+//!    fit's slope leads into an obstacle takes the way round it instead of the ESC climb, as
+//!    gradient's lone robot does; a robot that has heard nobody for [`LONELY_S`] and has no
+//!    peak of its own takes no slot from the estimate it holds and dithers at full size.
 //! 4. The sum passes the safety filter ([`SafetyFilter`]) before it becomes (v, ω).
 
 use ipc_types::scenario::DitherOn;
