@@ -1823,6 +1823,24 @@ pub(super) fn way_round_up(route: &mut Route, pos: [f64; 2], g: [f64; 2]) -> Opt
     leg.round.then_some(leg)
 }
 
+/// A robot with nothing to head for climbs by ESC (`u`, its command as a velocity of the control
+/// point); where the slope of its own running fit leads into an obstacle of `route`, it takes
+/// the way round instead ([`way_round_up`]), at ESC's speed or `gain`·|ĝ|, whichever is more
+/// (ESC alone presses into the obstacle's face, where the safety filter holds it). The
+/// velocity of that way, unclamped; `None` where the fit has no model or the line is free.
+pub(super) fn lone_climb_round(
+    route: &mut Route,
+    fit: &QuadFit,
+    pos: [f64; 2],
+    u: [f64; 2],
+    gain: f64,
+) -> Option<[f64; 2]> {
+    let g = fit.model()?.gradient(pos);
+    let leg = way_round_up(route, pos, g)?;
+    let speed = u[0].hypot(u[1]).max(gain * g[0].hypot(g[1]));
+    Some(leg.velocity(pos, speed))
+}
+
 impl Controller for Gradient {
     fn step(&mut self, sense: &Sense<'_>, neighbours: &[Neighbour], clock: &dyn Clock) -> Output {
         let j = if self.cancel {
@@ -2013,18 +2031,10 @@ impl Controller for Gradient {
             }
             _ => {
                 // Alone, with no estimate: the ESC baseline, unless the slope of the robot's
-                // own running fit (its readings along its own path) leads into an obstacle.
-                // Then, as an ascending team does, the way round it, at ESC's speed or the
-                // slope's, whichever is more (ESC alone presses into the obstacle's face, where
-                // the safety filter holds it).
+                // own running fit (its readings along its own path) leads into an obstacle;
+                // then, as an ascending team does, the way round it.
                 let u = self.filter.to_u(sense.pose, esc.v, esc.omega);
-                let round = self.fit.model().and_then(|q| {
-                    let g = q.gradient(pos);
-                    let leg = way_round_up(&mut self.route, pos, g)?;
-                    let speed = u[0].hypot(u[1]).max(self.gain * g[0].hypot(g[1]));
-                    Some(leg.velocity(pos, speed))
-                });
-                match round {
+                match lone_climb_round(&mut self.route, &self.fit, pos, u, self.gain) {
                     Some(v) => (Mode::Ascend, coop(clamp_norm(v, self.v_max))),
                     None => (Mode::Esc, [u[0] + push[0], u[1] + push[1]]),
                 }

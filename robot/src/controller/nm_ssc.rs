@@ -43,7 +43,7 @@ use super::esc::phase;
 use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
-    clamp_norm, deadband, fit_plane, trim, way_round_up, Formation, NoiseLevel, Plane, QuadFit,
+    clamp_norm, deadband, fit_plane, lone_climb_round, trim, Formation, NoiseLevel, Plane, QuadFit,
     DEADBAND_M, MISFIT_RATIO, OWN,
 };
 use super::route::Route;
@@ -157,7 +157,6 @@ pub struct NmSsc {
     dedup: Dedup,
     route: Route,
     heard_tick: u64,
-    went_round: bool,
 }
 
 impl NmSsc {
@@ -203,7 +202,6 @@ impl NmSsc {
             dedup: Dedup::default(),
             route,
             heard_tick: 0,
-            went_round: false,
         }
     }
 
@@ -215,7 +213,7 @@ impl NmSsc {
     /// Whether the last step, with no slot to head for, went round an obstacle that its own
     /// fit's slope leads into instead of climbing straight.
     pub fn went_round(&self) -> bool {
-        self.went_round
+        self.filter.is_steered_by_route()
     }
 
     /// The robot's own running fit of the field.
@@ -415,10 +413,8 @@ impl Controller for NmSsc {
         // nothing that confirms the team's estimate it holds, which may have been some
         // neighbour's early mistake: it keeps its share to report, but seeks on its own — no
         // slot, the full dither — until it hears someone again or finds a peak.
-        if neighbours
-            .iter()
-            .any(|nb| sense.tick.saturating_sub(nb.tick) <= SILENT_AFTER_TICKS)
-        {
+        // Heard: this tick's readings hold a neighbour's (fresh ones only, after the own one).
+        if self.pts.len() > 1 {
             self.heard_tick = sense.tick;
         }
         let lonely = peak.is_none()
@@ -487,21 +483,16 @@ impl Controller for NmSsc {
         };
         let v = v.clamp(-self.v_max, self.v_max);
         let omega = omega.clamp(-self.omega_max, self.omega_max);
-        let mut u_esc = self.filter.to_u(sense.pose, v, omega);
-        let mut routed = false;
+        let u_esc = self.filter.to_u(sense.pose, v, omega);
         // No slot to head for, and the slope of the own running fit leads into an obstacle:
-        // the way round it, as gradient's lone robot takes, at the ESC command's speed or the
-        // slope's, whichever is more (the straight climb presses into the obstacle's face).
-        if slot.is_none() {
-            if let Some(q) = self.fit.model() {
-                let g = q.gradient(pos);
-                if let Some(leg) = way_round_up(&mut self.route, pos, g) {
-                    let speed = u_esc[0].hypot(u_esc[1]).max(self.pull * g[0].hypot(g[1]));
-                    u_esc = clamp_norm(leg.velocity(pos, speed), self.v_max);
-                    routed = true;
-                }
-            }
-        }
+        // the way round it, as gradient's lone robot takes. The way has chosen the side of the
+        // obstacle, so the filter keeps none of its own this tick.
+        let round = slot
+            .is_none()
+            .then(|| lone_climb_round(&mut self.route, &self.fit, pos, u_esc, self.pull))
+            .flatten();
+        self.filter.steered_by_route(round.is_some());
+        let u_esc = round.map_or(u_esc, |u| clamp_norm(u, self.v_max));
 
         // The pull towards the shared estimate (on the centre, not the look-ahead point, so
         // that a robot at the estimate can turn on the spot without being dragged round it),
@@ -531,8 +522,6 @@ impl Controller for NmSsc {
         }
         let u_coop = deadband(u_coop, self.pull * DEADBAND_M);
         let u_nom = [u_esc[0] + u_coop[0], u_esc[1] + u_coop[1]];
-        self.went_round = routed;
-        self.filter.steered_by_route(routed);
         let out = self.filter.filter(sense, neighbours, u_nom);
         self.last_v = out.v;
         Output {

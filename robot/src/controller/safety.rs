@@ -404,6 +404,11 @@ impl SafetyFilter {
         self.routed = on;
     }
 
+    /// Whether the last [`steered_by_route`](Self::steered_by_route) said so.
+    pub fn is_steered_by_route(&self) -> bool {
+        self.routed
+    }
+
     /// +1 when the control point is ahead of the centre, −1 when it is behind (reversing).
     pub fn direction(&self) -> f64 {
         self.dir
