@@ -91,6 +91,14 @@ pub const TETHER_M: f64 = 1.0;
 /// nothing to confirm the team's estimate it holds: it seeks as one with no estimate does.
 pub const LONELY_S: f64 = 1.0;
 
+/// A robot with no slot takes the way round an obstacle its own slope leads into only once
+/// it is this close (metres) to one, and keeps to it while the slope still leads into it.
+/// From farther off the slope of an early fit often turns before the robot gets there, and
+/// turning off the climb for it changed the team's path for nothing: with the rule acting
+/// from anywhere, `paper-7` with a liar reached 0.94 of 100 seeds, 0.96 with it acting from
+/// 0.3 m (and the untuned scenarios 712 and 717 of 760 runs).
+pub const NEAR_OBSTACLE_M: f64 = 0.3;
+
 /// How fast, m/s, a robot with no estimate moves up the team's slope ([`NmSsc::gather`]).
 pub const TEAM_ASCENT_M_S: f64 = 0.3;
 
@@ -487,8 +495,10 @@ impl Controller for NmSsc {
         // No slot to head for, and the slope of the own running fit leads into an obstacle:
         // the way round it, as gradient's lone robot takes. The way has chosen the side of the
         // obstacle, so the filter keeps none of its own this tick.
-        let round = slot
-            .is_none()
+        // Only near the obstacle, or already on the way round it: a robot far from any
+        // obstacle climbs by ESC alone wherever its slope points (NEAR_OBSTACLE_M).
+        let near = self.filter.is_steered_by_route() || self.route.clearance(pos) < NEAR_OBSTACLE_M;
+        let round = (slot.is_none() && near)
             .then(|| lone_climb_round(&mut self.route, &self.fit, pos, u_esc, self.pull))
             .flatten();
         self.filter.steered_by_route(round.is_some());
@@ -692,9 +702,10 @@ mod tests {
         }
     }
 
-    /// A robot alone, with no estimate, east of a wall with the peak behind it: once its own
-    /// fit holds enough readings to slope, it goes round the wall (before the fit finds the
-    /// peak) instead of climbing into it; with nothing in the way it never does.
+    /// A robot alone, with no estimate, just east of a wall with the peak behind it: once its
+    /// own fit holds enough readings to slope, it goes round the wall (before the fit finds
+    /// the peak) instead of climbing into it. With the wall farther than NEAR_OBSTACLE_M, or
+    /// nothing in the way, it never does.
     #[test]
     fn a_robot_alone_goes_round_the_wall_its_own_slope_leads_into() {
         use crate::controller::lone_wall::{field, figure, wall};
@@ -716,7 +727,17 @@ mod tests {
             }
             (c, round)
         };
-        let (c, round) = run(vec![wall()]);
+        // The figure keeps within 0.1 m of the origin: the wall of the shared case stays at
+        // least 0.3 m away; moved 0.15 m east, it comes within 0.15 m.
+        let Obstacle::Rect { min, max } = wall() else {
+            unreachable!("the shared wall is a rectangle")
+        };
+        assert!(min[0] + 0.1 <= -NEAR_OBSTACLE_M);
+        let near = Obstacle::Rect {
+            min: [min[0] + 0.15, min[1]],
+            max: [max[0] + 0.15, max[1]],
+        };
+        let (c, round) = run(vec![near]);
         let slope = c.fit().model().unwrap().gradient([0.0, 0.0]);
         assert!(
             slope[0] < 0.0 && slope[1].abs() < -0.2 * slope[0],
@@ -724,6 +745,11 @@ mod tests {
         );
         let first = round.iter().position(|r| *r).expect("goes round");
         assert!(first > 0, "not before the fit slopes");
+        let (_, far) = run(vec![wall()]);
+        assert!(
+            far.iter().all(|r| !r),
+            "the wall is not near yet: ESC climbs"
+        );
         let (_, open) = run(Vec::new());
         assert!(
             open.iter().all(|r| !r),

@@ -282,6 +282,15 @@ impl Route {
     }
 
     /// The nodes of the graph (for tests and figures).
+    /// How far `p` is from the nearest obstacle's surface (metres; negative inside one,
+    /// infinite on a map without obstacles).
+    pub fn clearance(&self, p: [f64; 2]) -> f64 {
+        self.obstacles
+            .iter()
+            .map(|o| o.signed_distance(p))
+            .fold(f64::INFINITY, f64::min)
+    }
+
     pub fn nodes(&self) -> &[[f64; 2]] {
         &self.nodes
     }
