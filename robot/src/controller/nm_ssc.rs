@@ -93,10 +93,10 @@ pub const LONELY_S: f64 = 1.0;
 
 /// A robot with no slot takes the way round an obstacle its own slope leads into only once
 /// it is this close (metres) to one, and keeps to it while the slope still leads into it.
-/// From farther off the slope of an early fit often turns before the robot gets there, and
-/// turning off the climb for it changed the team's path for nothing: with the rule acting
-/// from anywhere, `paper-7` with a liar reached 0.94 of 100 seeds, 0.96 with it acting from
-/// 0.3 m (and the untuned scenarios 712 and 717 of 760 runs).
+/// Acting wherever the line up the slope was blocked, the rule cost `paper-7` 1.00 → 0.97
+/// of 100 seeds (with a liar 0.98 → 0.94); acting from 0.3 m, 1.00 and 0.96. The guess, not
+/// traced run by run: an early fit's slope often turns before the robot gets to the obstacle
+/// it pointed at (docs/results.md).
 pub const NEAR_OBSTACLE_M: f64 = 0.3;
 
 /// How fast, m/s, a robot with no estimate moves up the team's slope ([`NmSsc::gather`]).
