@@ -727,12 +727,12 @@ mod tests {
             }
             (c, round)
         };
-        // The figure keeps within 0.1 m of the origin: the wall of the shared case stays at
-        // least 0.3 m away; moved 0.15 m east, it comes within 0.15 m.
+        // The figure keeps within 0.1 m of the origin: the east face of the shared case's
+        // wall stays at least NEAR_OBSTACLE_M away; moved 0.15 m east, it comes within 0.15 m.
         let Obstacle::Rect { min, max } = wall() else {
             unreachable!("the shared wall is a rectangle")
         };
-        assert!(min[0] + 0.1 <= -NEAR_OBSTACLE_M);
+        assert!(-0.1 - max[0] >= NEAR_OBSTACLE_M);
         let near = Obstacle::Rect {
             min: [min[0] + 0.15, min[1]],
             max: [max[0] + 0.15, max[1]],

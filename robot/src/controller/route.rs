@@ -281,9 +281,9 @@ impl Route {
         }
     }
 
-    /// The nodes of the graph (for tests and figures).
     /// How far `p` is from the nearest obstacle's surface (metres; negative inside one,
-    /// infinite on a map without obstacles).
+    /// infinite on a map without obstacles). The obstacles as the scenario gives them, not
+    /// grown by the margin.
     pub fn clearance(&self, p: [f64; 2]) -> f64 {
         self.obstacles
             .iter()
@@ -291,6 +291,7 @@ impl Route {
             .fold(f64::INFINITY, f64::min)
     }
 
+    /// The nodes of the graph (for tests and figures).
     pub fn nodes(&self) -> &[[f64; 2]] {
         &self.nodes
     }
@@ -369,6 +370,28 @@ mod tests {
             min: [-1.0, 0.2],
             max: [0.8, 0.35],
         }
+    }
+
+    /// The clearance is to the nearest surface as given (not grown by the margin), negative
+    /// inside, and infinite with nothing on the map.
+    #[test]
+    fn the_clearance_is_to_the_nearest_surface() {
+        let disc = Obstacle::Circle {
+            center: [0.0, -1.0],
+            radius_m: 0.25,
+        };
+        let route = Route::new(&[wall(), disc], 0.2, 0.15);
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        assert!(close(route.clearance([0.0, 0.5]), 0.15), "above the wall");
+        assert!(
+            close(route.clearance([0.0, -0.5]), 0.25),
+            "the disc, not the wall"
+        );
+        assert!(route.clearance([0.0, 0.3]) < 0.0, "inside the wall");
+        assert_eq!(
+            Route::new(&[], 0.2, 0.15).clearance([0.0, 0.0]),
+            f64::INFINITY
+        );
     }
 
     #[test]
