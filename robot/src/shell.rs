@@ -40,6 +40,8 @@ const CROSS_HOST_LOOK_EVERY: Duration = Duration::from_micros(200);
 /// Lockstep across hosts, before tick 0: how often a robot publishes its setup probe
 /// ([`BEACON_SETUP`]) and looks for its cross-host neighbours'.
 const PROBE_EVERY: Duration = Duration::from_millis(2);
+/// Before tick 0, how often a robot that said ready says it again (the world takes the first).
+const READY_AGAIN_EVERY: Duration = Duration::from_millis(100);
 /// Ticks between latency reports to the supervisor.
 const STATS_EVERY: u64 = 100;
 
@@ -155,6 +157,7 @@ pub fn run_with(args: &Args, hooks: &mut dyn Hooks) -> Result<()> {
     let mut last_frame = Instant::now();
     let silence = Duration::from_secs_f64(scenario.supervisor.lockstep_timeout_s * 2.0 + 2.0);
     let spin = Duration::from_micros(u64::from(scenario.supervisor.spin_us));
+    let mut last_ready = Instant::now();
     loop {
         services::spin_then_wait(
             &shell.sense_wake,
@@ -179,6 +182,15 @@ pub fn run_with(args: &Args, hooks: &mut dyn Hooks) -> Result<()> {
                 // say it again until the setup frame comes.
                 if !shell.set_up {
                     shell.send_cmd(0, 0.0, 0.0, None, CMD_HELLO);
+                } else if shell.last_tick.is_none()
+                    && shell.ready_at.is_none()
+                    && last_ready.elapsed() >= READY_AGAIN_EVERY
+                {
+                    // Said ready, and no tick yet: say it again, as hello (the world takes
+                    // one; across hosts a single message can be lost while the tunnel is
+                    // still finding the services).
+                    last_ready = Instant::now();
+                    shell.send_cmd(0, 0.0, 0.0, None, CMD_READY);
                 }
                 if last_frame.elapsed() > silence && !shell.world_alive() {
                     tracing::warn!("robot {}: the world is gone; exiting", shell.me);

@@ -355,7 +355,8 @@ impl Shell {
             if self.sim.is_alive(i) {
                 continue;
             }
-            if c.flags & CMD_HELLO != 0 && !self.joining[i] {
+            // Every hello gets a setup frame until the robot is ready (see `handshake`).
+            if c.flags & CMD_HELLO != 0 {
                 self.joining[i] = true;
                 self.publish_sense(i, SENSE_SETUP);
             }
@@ -498,7 +499,10 @@ impl Shell {
                     continue;
                 }
                 while let Some(c) = self.drain_cmds(i) {
-                    if c.flags & CMD_HELLO != 0 && !hello[i] {
+                    // Every hello of a robot not ready yet gets a setup frame: a robot says
+                    // hello until its setup frame comes, and across hosts the first one can
+                    // be lost while the tunnel is still finding the robot's sense service.
+                    if c.flags & CMD_HELLO != 0 && !ready[i] {
                         hello[i] = true;
                         self.publish_sense(i, SENSE_SETUP);
                     }
