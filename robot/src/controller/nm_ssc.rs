@@ -492,13 +492,12 @@ impl Controller for NmSsc {
         let v = v.clamp(-self.v_max, self.v_max);
         let omega = omega.clamp(-self.omega_max, self.omega_max);
         let u_esc = self.filter.to_u(sense.pose, v, omega);
-        // No slot to head for, and the slope of the own running fit leads into an obstacle:
-        // the way round it, as gradient's lone robot takes. The way has chosen the side of the
-        // obstacle, so the filter keeps none of its own this tick.
-        // Only near the obstacle, or already on the way round it: a robot far from any
-        // obstacle climbs by ESC alone wherever its slope points (NEAR_OBSTACLE_M).
-        let near = self.filter.is_steered_by_route() || self.route.clearance(pos) < NEAR_OBSTACLE_M;
-        let round = (slot.is_none() && near)
+        // No slot to head for, already on the way round or within NEAR_OBSTACLE_M of an
+        // obstacle, and the slope of the own running fit leads into one: the way round it, as
+        // gradient's lone robot takes. The way has chosen the side of the obstacle, so the
+        // filter keeps none of its own this tick. (With a slot, nothing of this is computed.)
+        let round = (slot.is_none()
+            && (self.filter.is_steered_by_route() || self.route.clearance(pos) < NEAR_OBSTACLE_M))
             .then(|| lone_climb_round(&mut self.route, &self.fit, pos, u_esc, self.pull))
             .flatten();
         self.filter.steered_by_route(round.is_some());
