@@ -42,6 +42,10 @@ struct Counters {
     dropped: u64,
     duplicated: u64,
     hist: Vec<u64>,
+    /// The lowest and highest bucket of `hist` that holds a count (a quantile scans only
+    /// these; `lo > hi` while none does).
+    lo: usize,
+    hi: usize,
     max_ns: u64,
 }
 
@@ -52,6 +56,9 @@ pub struct Inbox {
     seed: u64,
     scenario: Scenario,
     depth: usize,
+    /// Lockstep: the most ticks a beacon can arrive after the tick after it was sent (the
+    /// largest delay plus jitter); older slots can never be due.
+    max_late: u64,
     slots: Vec<Slot>,
     links: Vec<(u64, RobotBits)>,
     /// Gilbert–Elliott state per sender, as (send tick it holds for, in the bad state).
@@ -59,7 +66,15 @@ pub struct Inbox {
     counters: Vec<Counters>,
     /// Realtime: the newest tick heard (or dropped) from each sender; older ones are stale.
     newest_used: Vec<Option<u64>>,
+    /// Delivered latencies not yet counted into their links' histograms, as (sender, bucket),
+    /// folded in when full and before the statistics are read. A robot that hears dozens of
+    /// neighbours would otherwise touch one cold cache line of a 4 KiB histogram per beacon per
+    /// tick; here it writes a few warm ones in a row.
+    pending: Vec<(u32, u32)>,
 }
+
+/// Entries of [`Inbox::pending`] (fixed: it never grows on the hot path).
+const PENDING: usize = 4096;
 
 /// Link rows kept for realtime selection (beacons older than this many ticks are not used).
 const LINK_HISTORY: usize = 64;
@@ -82,11 +97,13 @@ impl Inbox {
             seed: scenario.seed,
             scenario: scenario.clone(),
             depth,
+            max_late: u64::from(faults::max_delay_ticks(scenario)),
             slots: vec![empty; robots * depth],
             links: vec![(u64::MAX, bits::EMPTY); LINK_HISTORY.max(depth)],
             ge: vec![(0, false); robots],
             counters: vec![Counters::default(); robots],
             newest_used: vec![None; robots],
+            pending: Vec::with_capacity(PENDING),
         }
     }
 
@@ -152,6 +169,7 @@ impl Inbox {
         let c = &mut self.counters[from];
         if c.hist.is_empty() {
             c.hist = vec![0; latency::BUCKETS];
+            (c.lo, c.hi) = (latency::BUCKETS, 0);
         }
         match c.first_seq {
             // A sequence number far below the last one: the sender was restarted.
@@ -194,9 +212,10 @@ impl Inbox {
                 continue;
             }
             // Oldest first, so that the Gilbert–Elliott chain is asked in tick order and the
-            // newest arrival wins.
+            // newest arrival wins. A beacon older than the largest delay plus jitter cannot
+            // arrive now: its slot is not read.
             let mut heard: Option<(Beacon, bool)> = None;
-            for back in (1..=self.depth as u64).rev() {
+            for back in (1..=(self.depth as u64).min(self.max_late + 1)).rev() {
                 let Some(m) = k.checked_sub(back) else {
                     continue;
                 };
@@ -286,19 +305,37 @@ impl Inbox {
         let c = &mut self.counters[j];
         c.delivered += 1;
         let latency_ns = now_ns.saturating_sub(b.stamp_ns);
-        c.hist[latency::bucket(latency_ns)] += 1;
         c.max_ns = c.max_ns.max(latency_ns);
         if duplicate {
             out.push(n);
             c.duplicated += 1;
         }
+        if self.pending.len() == self.pending.capacity() {
+            self.fold();
+        }
+        self.pending
+            .push((j as u32, latency::bucket(latency_ns) as u32));
+    }
+
+    /// Counts the pending latencies into their links' histograms.
+    fn fold(&mut self) {
+        for &(j, b) in &self.pending {
+            // Only a stored beacon is delivered, and storing gave its sender a histogram.
+            let (c, b) = (&mut self.counters[j as usize], b as usize);
+            c.hist[b] += 1;
+            (c.lo, c.hi) = (c.lo.min(b), c.hi.max(b));
+        }
+        self.pending.clear();
     }
 
     /// The statistics of every link this robot has heard on, into `out` (cleared first).
-    pub fn link_stats(&self, out: &mut Vec<LinkStat>) {
+    pub fn link_stats(&mut self, out: &mut Vec<LinkStat>) {
+        self.fold();
         out.clear();
         for (j, c) in self.counters.iter().enumerate() {
             let Some(first) = c.first_seq else { continue };
+            let hist = c.hist.get(c.lo..=c.hi).unwrap_or(&[]);
+            let quantile = |q: f64| latency::quantile_from(hist, c.lo, q).unwrap_or(0);
             out.push(LinkStat {
                 from: j as u32,
                 reserved: 0,
@@ -307,8 +344,8 @@ impl Inbox {
                 delivered: c.delivered,
                 dropped: c.dropped,
                 duplicated: c.duplicated,
-                p50_ns: latency::quantile(&c.hist, 0.5).unwrap_or(0),
-                p99_ns: latency::quantile(&c.hist, 0.99).unwrap_or(0),
+                p50_ns: quantile(0.5),
+                p99_ns: quantile(0.99),
                 max_ns: c.max_ns,
             });
         }
@@ -476,6 +513,46 @@ mod tests {
         );
         // Delivered one tick (10 ns of the test's clock) after it was stamped.
         assert!(l.p50_ns >= 9 && l.p50_ns <= 11 && l.max_ns == 10, "{l:?}");
+    }
+
+    /// The latencies wait in a buffer before they reach their link's histogram: over more
+    /// deliveries than it holds, from two senders with different latencies, the quantiles are
+    /// those of the whole histogram, asked at any time.
+    #[test]
+    fn link_latency_quantiles_are_those_of_every_delivered_beacon() {
+        let s = scenario("[robots]\ncount = 3");
+        let mut inbox = Inbox::new(0, &s);
+        let mut out = Vec::new();
+        let mut reference = [vec![0u64; latency::BUCKETS], vec![0u64; latency::BUCKETS]];
+        let lat = |j: u64, m: u64| 1_000 + j * 40_000 + (m * 7_919) % 100_000;
+        let ticks = PENDING as u64 * 3 / 2;
+        let mut stats = Vec::new();
+        for t in 0..ticks {
+            inbox.set_links(t, &all(3));
+            let now = 1_000_000 * t;
+            inbox.select_lockstep(t, now, &all(3), &mut out);
+            for n in &out {
+                let j = n.id as u64;
+                reference[j as usize - 1][latency::bucket(lat(j, n.tick))] += 1;
+            }
+            for j in 1..3u64 {
+                let mut b = beacon(j as u32, t);
+                // Stamped so that it is delivered `lat` after, at the next tick.
+                b.stamp_ns = 1_000_000 * (t + 1) - lat(j, t);
+                inbox.store(j as usize, &b);
+            }
+            if t == PENDING as u64 / 3 || t + 1 == ticks {
+                inbox.link_stats(&mut stats);
+                for (l, h) in stats.iter().zip(&reference) {
+                    assert_eq!(l.delivered, h.iter().sum::<u64>());
+                    assert_eq!(Some(l.p50_ns), latency::quantile(h, 0.5), "{l:?}");
+                    assert_eq!(Some(l.p99_ns), latency::quantile(h, 0.99), "{l:?}");
+                }
+            }
+        }
+        assert_eq!(stats.len(), 2);
+        assert!(stats[0].p50_ns < stats[1].p50_ns, "{stats:?}");
+        assert!(stats[1].delivered > PENDING as u64, "{stats:?}");
     }
 
     #[test]

@@ -1559,9 +1559,18 @@ impl Formation {
         self.order.clear();
         self.order
             .extend(self.pts.iter().enumerate().map(|(i, p)| (d2(p), i)));
-        self.order
-            .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let rank = self.order.iter().position(|&(_, i)| i == 0).unwrap_or(0);
+        // The robots by distance from x (ties by index: a strict order). Only the own rank
+        // and the members of the own shell are needed, so nothing is sorted: the rank is a
+        // count, and the shell's members are selected (their order does not matter; the ring
+        // below orders them by bearing).
+        let by_distance =
+            |a: &(f64, usize), b: &(f64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        let own = self.order[0];
+        let rank = self
+            .order
+            .iter()
+            .filter(|o| by_distance(o, &own).is_lt())
+            .count();
         if self.layout_n != self.pts.len() {
             self.layout_n = self.pts.len();
             shells(
@@ -1578,7 +1587,14 @@ impl Formation {
                 if radius == 0.0 || m == 0 {
                     return x;
                 }
-                // The shell's members in the order of their bearings.
+                // The shell's members (sorted positions start .. start + m) in the order of
+                // their bearings.
+                if start > 0 {
+                    self.order.select_nth_unstable_by(start, by_distance);
+                }
+                if start + m < self.order.len() {
+                    self.order[start..].select_nth_unstable_by(m, by_distance);
+                }
                 self.ring.clear();
                 for &(_, i) in &self.order[start..start + m] {
                     let p = self.pts[i];

@@ -171,6 +171,11 @@ impl Route {
     /// ends keep.
     fn segment_keeps(&self, a: [f64; 2], b: [f64; 2], free: f64) -> bool {
         self.obstacles.iter().all(|o| {
+            // Boxes further apart than `free` (and the 1 mm below) decide it without a
+            // distance: the segment and both its ends are at least that gap away.
+            if free > 0.0 && box_gap(o, a, b) > free + 2e-3 {
+                return true;
+            }
             let near = o.signed_distance(a).min(o.signed_distance(b));
             let keep = free.min(near - 1e-3);
             keep > 0.0 && segment_distance(o, a, b) >= keep
@@ -295,6 +300,21 @@ impl Route {
     pub fn nodes(&self) -> &[[f64; 2]] {
         &self.nodes
     }
+}
+
+/// How far apart, along x or y, the bounding boxes of the obstacle `o` and of the segment
+/// `a`–`b` are (not positive where they overlap): a lower bound of every distance between the
+/// segment and the obstacle.
+fn box_gap(o: &Obstacle, a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (lo, hi) = match *o {
+        Obstacle::Circle { center, radius_m } => (
+            [center[0] - radius_m, center[1] - radius_m],
+            [center[0] + radius_m, center[1] + radius_m],
+        ),
+        Obstacle::Rect { min, max } => (min, max),
+    };
+    let gap = |k: usize| (lo[k] - a[k].max(b[k])).max(a[k].min(b[k]) - hi[k]);
+    gap(0).max(gap(1))
 }
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {

@@ -368,6 +368,10 @@ impl SafetyFilter {
                 continue;
             }
             let d = [p[0] - nb.pose[0], p[1] - nb.pose[1]];
+            // Well beyond the range on the squares, no `hypot` is needed to know it.
+            if dot(d, d) > range * range * (1.0 + 1e-9) {
+                continue;
+            }
             let r = d[0].hypot(d[1]);
             if r < range && r > 1e-9 {
                 let k = CROWD_GAIN * (range - r) / r;
@@ -491,6 +495,34 @@ impl SafetyFilter {
         );
     }
 
+    /// Whether both barriers of a neighbour that is not silent — the pair's at the control
+    /// points (`q` and the neighbour's, `reach` apart) and the centres' (`p` and the
+    /// neighbour's, D_s apart) — are surely too far to be active, so that [`push`](Self::push)
+    /// would drop them: the neighbour was at `at` and has moved at most `moved` since.
+    ///
+    /// A half-plane a·u ≥ b is dropped when −(v_max |a·e| + ℓ ω_max |a·n|) ≥ b, and
+    /// v_max |a·e| + ℓ ω_max |a·n| ≤ K |a| with K = v_max + ℓ ω_max. For a barrier of points D
+    /// apart, |a| ≤ 2D and b = −γ (D² − R²) / 2, so it is dropped once
+    /// g(D) = γ (D² − R²) / 2 − 2 K D > 0, and g grows beyond D = 2K/γ: a lower bound D_lo of D
+    /// there with g(D_lo) > 0 decides it. This skips the extrapolation and both barriers of
+    /// every distant neighbour, and keeps exactly the half-planes kept without it.
+    fn never_active(&self, q: [f64; 2], p: [f64; 2], at: [f64; 2], moved: f64, reach: f64) -> bool {
+        if self.gamma.is_nan() || self.gamma <= 0.0 {
+            return false;
+        }
+        let k = self.v_max + self.ell * self.omega_max;
+        let never = |d_lo: f64, r: f64| {
+            d_lo >= 2.0 * k / self.gamma
+                && 0.5 * self.gamma * (d_lo * d_lo - r * r) - 2.0 * k * d_lo > 1e-9
+        };
+        let far = |x: [f64; 2]| {
+            let d = [x[0] - at[0], x[1] - at[1]];
+            dot(d, d).sqrt() - moved - 1e-9
+        };
+        // The neighbour's control point is within ℓ of its centre.
+        never(far(q) - self.ell, reach) && never(far(p), self.d_s)
+    }
+
     fn push(&mut self, mut c: HalfPlane, e: [f64; 2], n: [f64; 2]) {
         // A barrier already broken (h < 0, b > 0) asks to be restored at no more than
         // RECOVERY_MPS along its normal: γh of a few millimetres of noise would otherwise ask
@@ -545,6 +577,18 @@ impl SafetyFilter {
             }
             let stale = sense.tick.saturating_sub(nb.tick);
             let ahead = stale.min(MAX_EXTRAPOLATION_TICKS) as f64 * sense.dt_s;
+            let silent = stale > SILENT_AFTER_TICKS;
+            if !silent
+                && self.never_active(
+                    q,
+                    [pose[0], pose[1]],
+                    [nb.pose[0], nb.pose[1]],
+                    nb.velocity[0].abs() * ahead,
+                    reach,
+                )
+            {
+                continue;
+            }
             let (pj, (sj, cj)) = advance_sin_cos(nb.pose, nb.velocity[0], nb.velocity[1], ahead);
             // A neighbour backing up has its control point behind it; its velocity tells.
             let lj = if nb.velocity[0] < 0.0 {
@@ -554,7 +598,6 @@ impl SafetyFilter {
             };
             let qj = [pj[0] + lj * cj, pj[1] + lj * sj];
             let (a, h) = pair_barrier(q, qj, reach);
-            let silent = stale > SILENT_AFTER_TICKS;
             let b = if silent {
                 // All of it, with the held command of the silent robot.
                 let (vj, wj) = (nb.velocity[0], nb.velocity[1]);
