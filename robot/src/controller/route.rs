@@ -432,6 +432,39 @@ mod tests {
         assert!(diag > 0.0 && diag < 0.2, "{diag}");
     }
 
+    /// The boxes' gap that lets `segment_keeps` skip an obstacle is never more than the
+    /// segment's distance or either end's (random segments round a disc and the wall).
+    #[test]
+    fn the_box_gap_is_a_lower_bound_of_every_distance() {
+        let mut st = 3u64;
+        let mut r = || {
+            st = st
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (st >> 11) as f64 / (1u64 << 53) as f64 * 6.0 - 3.0
+        };
+        let disc = Obstacle::Circle {
+            center: [0.3, -0.2],
+            radius_m: 0.5,
+        };
+        let mut apart = 0;
+        for o in [disc, wall()] {
+            for _ in 0..5000 {
+                let (a, b) = ([r(), r()], [r(), r()]);
+                let gap = box_gap(&o, a, b);
+                apart += usize::from(gap > 0.0);
+                for d in [
+                    segment_distance(&o, a, b),
+                    o.signed_distance(a),
+                    o.signed_distance(b),
+                ] {
+                    assert!(gap <= d + 1e-12, "{o:?} {a:?} {b:?}: gap {gap} > {d}");
+                }
+            }
+        }
+        assert!(apart > 1000, "{apart}");
+    }
+
     #[test]
     fn a_free_straight_line_is_the_way_and_a_wall_is_gone_round_its_nearer_end() {
         let mut r = Route::new(&[wall()], 0.2, 0.1);

@@ -299,6 +299,9 @@ pub struct SafetyFilter {
     /// This tick's distance and outward normal of each map obstacle at the control point,
     /// from its barrier, for the detour.
     at_q: Vec<(f64, [f64; 2])>,
+    /// Skip distant neighbours ([`never_active`](Self::never_active)); off only in the test
+    /// that shows the skip changes nothing.
+    skip_distant: bool,
 }
 
 impl SafetyFilter {
@@ -328,6 +331,7 @@ impl SafetyFilter {
             routed: false,
             sides: vec![0.0; p.obstacles.len()],
             at_q: Vec::with_capacity(p.obstacles.len()),
+            skip_distant: true,
         }
     }
 
@@ -578,7 +582,8 @@ impl SafetyFilter {
             let stale = sense.tick.saturating_sub(nb.tick);
             let ahead = stale.min(MAX_EXTRAPOLATION_TICKS) as f64 * sense.dt_s;
             let silent = stale > SILENT_AFTER_TICKS;
-            if !silent
+            if self.skip_distant
+                && !silent
                 && self.never_active(
                     q,
                     [pose[0], pose[1]],
@@ -819,6 +824,86 @@ mod tests {
             }
             .resolved(),
         }
+    }
+
+    /// Skipping the neighbours whose barriers cannot be active changes no constraint and no
+    /// command, over random crowds (positions, headings, commands, beacon ages) with the
+    /// tunables of each controller; and it does skip some.
+    #[test]
+    fn skipping_distant_neighbours_changes_nothing() {
+        let mut st = 11u64;
+        let mut skipped = 0;
+        for kind in [
+            ControllerKind::Esc,
+            ControllerKind::NmSsc,
+            ControllerKind::Gradient,
+        ] {
+            let mut p = params(vec![Obstacle::Circle {
+                center: [0.6, 0.2],
+                radius_m: 0.2,
+            }]);
+            p.cfg = ControllerCfg {
+                kind,
+                ..ControllerCfg::default()
+            }
+            .resolved();
+            for case in 0..400u64 {
+                let mut with = SafetyFilter::new(&p);
+                // Not a clone: a cloned buffer's capacity is its length, and a full buffer
+                // takes no more constraints.
+                let mut without = SafetyFilter::new(&p);
+                without.skip_distant = false;
+                let mut r = || lcg(&mut st);
+                let pose = [0.4 * r() - 0.2, 0.4 * r() - 0.2, 7.0 * r() - 3.5];
+                let nbs: Vec<Neighbour> = (0..12)
+                    .map(|j| {
+                        let far = if j % 3 == 0 { 3.0 } else { 0.8 };
+                        Neighbour {
+                            id: j + 1,
+                            tick: 20 - (r() * 16.0) as u64,
+                            pose: [far * (2.0 * r() - 1.0), far * (2.0 * r() - 1.0), 7.0 * r()],
+                            velocity: [4.0 * r() - 2.0, 12.0 * r() - 6.0],
+                            light: 1.0,
+                            estimate: None,
+                        }
+                    })
+                    .collect();
+                let sense = Sense {
+                    tick: 20,
+                    dt_s: 0.01,
+                    light_main: 0.0,
+                    light_ref: 0.0,
+                    pose,
+                    dead: &[],
+                    sensed: &[],
+                };
+                let u_nom = [4.0 * r() - 2.0, 4.0 * r() - 2.0];
+                let a = with.filter(&sense, &nbs, u_nom);
+                let b = without.filter(&sense, &nbs, u_nom);
+                assert_eq!(with.cons, without.cons, "{kind:?} case {case}");
+                assert_eq!(
+                    (a.v.to_bits(), a.omega.to_bits(), a.u.map(f64::to_bits)),
+                    (b.v.to_bits(), b.omega.to_bits(), b.u.map(f64::to_bits)),
+                    "{kind:?} case {case}"
+                );
+                let q = with.point(pose);
+                skipped += nbs
+                    .iter()
+                    .filter(|nb| {
+                        let stale = 20 - nb.tick;
+                        stale <= SILENT_AFTER_TICKS
+                            && with.never_active(
+                                q,
+                                [pose[0], pose[1]],
+                                [nb.pose[0], nb.pose[1]],
+                                nb.velocity[0].abs() * stale as f64 * 0.01,
+                                with.d_s + 2.0 * with.ell,
+                            )
+                    })
+                    .count();
+            }
+        }
+        assert!(skipped > 1000, "only {skipped} neighbours skipped");
     }
 
     /// Deterministic pseudo-random numbers for the property checks.
