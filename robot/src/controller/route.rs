@@ -57,8 +57,9 @@ pub struct Route {
     /// How far from every obstacle a segment must keep to be free.
     free: f64,
     nodes: Vec<[f64; 2]>,
-    /// `seen[i * n + j]`: nodes i and j see each other.
-    seen: Vec<bool>,
+    /// `edge[i * n + j]`: how far apart nodes i and j are where they see each other, else
+    /// infinite (the distances are fixed, so they are computed once).
+    edge: Vec<f64>,
     /// Scratch of a query: each node's distance to the goal, and whether it is final.
     to_goal: Vec<f64>,
     done: Vec<bool>,
@@ -133,7 +134,7 @@ impl Route {
             obstacles: obstacles.to_vec(),
             free: margin,
             nodes: Vec::new(),
-            seen: Vec::new(),
+            edge: Vec::new(),
             to_goal: Vec::new(),
             done: Vec::new(),
             heading_for: None,
@@ -141,16 +142,17 @@ impl Route {
         // A node inside another grown obstacle (where two touch) is no way round.
         nodes.retain(|&p| route.clear_of_all(p, margin));
         let n = nodes.len();
-        let mut seen = vec![false; n * n];
+        let mut edge = vec![f64::INFINITY; n * n];
         for i in 0..n {
             for j in i + 1..n {
-                let s = route.segment_free(nodes[i], nodes[j]);
-                seen[i * n + j] = s;
-                seen[j * n + i] = s;
+                if route.segment_free(nodes[i], nodes[j]) {
+                    edge[i * n + j] = dist(nodes[i], nodes[j]);
+                    edge[j * n + i] = dist(nodes[j], nodes[i]);
+                }
             }
         }
         route.nodes = nodes;
-        route.seen = seen;
+        route.edge = edge;
         route.to_goal = vec![0.0; n];
         route.done = vec![false; n];
         route
@@ -227,8 +229,9 @@ impl Route {
             let Some(u) = best else { break };
             self.done[u] = true;
             for v in 0..n {
-                if !self.done[v] && self.seen[u * n + v] {
-                    let d = self.to_goal[u] + dist(self.nodes[u], self.nodes[v]);
+                let e = self.edge[u * n + v];
+                if !self.done[v] && e.is_finite() {
+                    let d = self.to_goal[u] + e;
                     if d < self.to_goal[v] {
                         self.to_goal[v] = d;
                     }
