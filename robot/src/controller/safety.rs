@@ -302,6 +302,9 @@ pub struct SafetyFilter {
     /// Skip distant neighbours ([`never_active`](Self::never_active)); off only in the test
     /// that shows the skip changes nothing.
     skip_distant: bool,
+    /// The last heading asked for and its (sine, cosine): a tick asks for the robot's own
+    /// heading several times (the control point, the command's maps both ways).
+    heading_trig: core::cell::Cell<(u64, f64, f64)>,
 }
 
 impl SafetyFilter {
@@ -332,6 +335,7 @@ impl SafetyFilter {
             sides: vec![0.0; p.obstacles.len()],
             at_q: Vec::with_capacity(p.obstacles.len()),
             skip_distant: true,
+            heading_trig: core::cell::Cell::new((0f64.to_bits(), 0.0, 1.0)),
         }
     }
 
@@ -431,30 +435,41 @@ impl SafetyFilter {
         if speed < REVERSE_MIN_MPS {
             return;
         }
-        let (s, c) = pose[2].sin_cos();
+        let (s, c) = self.heading_sin_cos(pose[2]);
         let along = self.dir * (u_nom[0] * c + u_nom[1] * s) / speed;
         if along < -REVERSE_COS {
             self.dir = -self.dir;
         }
     }
 
+    /// `th.sin_cos()`, computed once for repeated asks with the same heading.
+    fn heading_sin_cos(&self, th: f64) -> (f64, f64) {
+        let (bits, s, c) = self.heading_trig.get();
+        if bits == th.to_bits() {
+            return (s, c);
+        }
+        let (s, c) = th.sin_cos();
+        self.heading_trig.set((th.to_bits(), s, c));
+        (s, c)
+    }
+
     /// The control point q of `pose`: ℓ ahead of the centre (ℓ behind while reversing).
     pub fn point(&self, pose: [f64; 3]) -> [f64; 2] {
-        let (s, c) = pose[2].sin_cos();
+        let (s, c) = self.heading_sin_cos(pose[2]);
         let l = self.dir * self.ell;
         [pose[0] + l * c, pose[1] + l * s]
     }
 
     /// The control-point velocity of a unicycle command.
     pub fn to_u(&self, pose: [f64; 3], v: f64, omega: f64) -> [f64; 2] {
-        let (s, c) = pose[2].sin_cos();
+        let (s, c) = self.heading_sin_cos(pose[2]);
         let l = self.dir * self.ell;
         [v * c - l * omega * s, v * s + l * omega * c]
     }
 
     /// The unicycle command of a control-point velocity, clamped to the limits.
     pub fn to_unicycle(&self, pose: [f64; 3], u: [f64; 2]) -> (f64, f64) {
-        let (s, c) = pose[2].sin_cos();
+        let (s, c) = self.heading_sin_cos(pose[2]);
         let v = u[0] * c + u[1] * s;
         let w = self.dir * (-u[0] * s + u[1] * c) / self.ell;
         (
@@ -550,7 +565,7 @@ impl SafetyFilter {
     ) -> Filtered {
         let pose = sense.pose;
         self.choose_direction(pose, u_nom);
-        let (s, c) = pose[2].sin_cos();
+        let (s, c) = self.heading_sin_cos(pose[2]);
         let e = [c, s];
         let n = [-s, c];
         let q = self.point(pose);
