@@ -422,6 +422,12 @@ pub struct ControllerCfg {
     /// shared source estimate follows its own estimate between W-MSR steps.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub estimate_tau_s: Option<f64>,
+    /// nm-ssc, gradient: a robot without an own estimate and with fewer than 2F + 1
+    /// neighbours reporting one (a ring hears two) takes the team's estimate once at least
+    /// F + 1 of them report values that agree within this many metres in each coordinate.
+    /// Off (`0`) unless set.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub join_agreement_m: Option<f64>,
 }
 
 impl Default for ControllerCfg {
@@ -443,6 +449,7 @@ impl Default for ControllerCfg {
             consensus_gain: None,
             fit_memory_m: None,
             estimate_tau_s: None,
+            join_agreement_m: None,
         }
     }
 }
@@ -1206,6 +1213,15 @@ impl Scenario {
             p.push(problem(
                 "controller.safety_distance_m",
                 "must be zero or positive",
+            ));
+        }
+        if !cc
+            .join_agreement_m
+            .is_none_or(|m| m.is_finite() && m >= 0.0)
+        {
+            p.push(problem(
+                "controller.join_agreement_m",
+                "controller.join_agreement_m must be zero or positive (0 turns it off)",
             ));
         }
         let t = cc.resolved();

@@ -1779,7 +1779,8 @@ impl Gradient {
             esc: Esc::new(p),
             filter,
             fit: QuadFit::default(),
-            shared: SharedEstimate::default(),
+            shared: SharedEstimate::default()
+                .joining_on_agreement(p.cfg.join_agreement_m.unwrap_or(0.0)),
             dedup: Dedup::default(),
             pts: Vec::with_capacity(MAX_ROBOTS + 1),
             keep: Vec::with_capacity(MAX_ROBOTS + 1),

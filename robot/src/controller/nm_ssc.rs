@@ -196,7 +196,8 @@ impl NmSsc {
             formation: Formation::new(filter.crowd_spacing()),
             nu: None,
             fit: QuadFit::default(),
-            shared: SharedEstimate::default(),
+            shared: SharedEstimate::default()
+                .joining_on_agreement(p.cfg.join_agreement_m.unwrap_or(0.0)),
             filter,
             sigma: 1.0,
             settled: false,

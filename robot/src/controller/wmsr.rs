@@ -81,6 +81,8 @@ pub struct SharedEstimate {
     xs: Vec<f64>,
     ys: Vec<f64>,
     dedup: Dedup,
+    /// Join on agreement: see [`SharedEstimate::joining_on_agreement`].
+    agree_m: Option<f64>,
 }
 
 impl Default for SharedEstimate {
@@ -90,6 +92,7 @@ impl Default for SharedEstimate {
             xs: Vec::with_capacity(MAX_ROBOTS),
             ys: Vec::with_capacity(MAX_ROBOTS),
             dedup: Dedup::default(),
+            agree_m: None,
         }
     }
 }
@@ -115,6 +118,15 @@ pub fn innovation(eta: f64, std_m: f64) -> f64 {
 }
 
 impl SharedEstimate {
+    /// A robot without an own estimate also takes its first value from fewer than 2F + 1
+    /// neighbours — at least F + 1 — where every value they report lies within `m` of every
+    /// other in each coordinate: one of them at least is honest, so the median is within `m`
+    /// of an honest estimate. A sparse graph (a ring hears two) never has 2F + 1.
+    pub fn joining_on_agreement(mut self, m: f64) -> Self {
+        self.agree_m = (m > 0.0).then_some(m);
+        self
+    }
+
     /// The current state.
     pub fn get(&self) -> Option<[f64; 2]> {
         self.x
@@ -157,9 +169,16 @@ impl SharedEstimate {
             // The first value: the own estimate, else — once at least 2F + 1 neighbours report
             // one — the median of theirs, which F liars cannot move outside the honest range:
             // a robot that has learnt nothing yet joins the team instead of ignoring it.
+            let agree = self.agree_m;
+            let spread = |v: &[f64]| {
+                v.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b))
+                    - v.iter().fold(f64::INFINITY, |a, &b| a.min(b))
+            };
             self.x = own.or_else(|| {
                 let n = self.xs.len();
-                (n > 2 * f).then(|| {
+                let agreed =
+                    agree.is_some_and(|m| n > f && spread(&self.xs) <= m && spread(&self.ys) <= m);
+                (n > 2 * f || agreed).then(|| {
                     let k = (n - 1) / 2;
                     let (_, mx, _) = self.xs.select_nth_unstable_by(k, f64::total_cmp);
                     let mx = *mx;
@@ -285,6 +304,32 @@ mod tests {
         for e in &r[..6] {
             assert!(e.unwrap()[0] > 1.0, "{e:?}");
         }
+    }
+
+    /// With F = 1, a robot without an own estimate that hears two neighbours (a ring) joins
+    /// only on agreement, and only where that is turned on: two values within the tolerance
+    /// give their median; one honest value and a liar's far away give nothing; without the
+    /// rule, two never do, and three do (2F + 1).
+    #[test]
+    fn a_robot_hearing_two_joins_the_team_only_where_they_agree() {
+        let first = |agree: f64, values: &[[f64; 2]]| {
+            let nbs: Vec<Neighbour> = values
+                .iter()
+                .enumerate()
+                .map(|(j, &e)| nb(j as u32 + 1, e))
+                .collect();
+            SharedEstimate::default()
+                .joining_on_agreement(agree)
+                .update(None, &nbs, 1, 0.02)
+        };
+        let close = [[0.50, -0.20], [0.56, -0.25]];
+        assert_eq!(first(0.1, &close), Some([0.50, -0.25]));
+        assert_eq!(first(0.0, &close), None, "off by default");
+        assert_eq!(first(0.05, &close), None, "0.06 apart in x");
+        assert_eq!(first(0.1, &[[0.50, -0.20], [2.0, -2.0]]), None);
+        assert_eq!(first(0.1, &[[0.50, -0.20]]), None, "one could be the liar");
+        let three = [[0.5, -0.2], [0.6, -0.3], [2.0, -2.0]];
+        assert_eq!(first(0.0, &three), Some([0.6, -0.3]));
     }
 
     #[test]
