@@ -43,12 +43,6 @@ pub fn bucket_mid(idx: usize) -> u64 {
 
 /// The value at quantile `q` (0..=1) of the histogram, or `None` when it is empty.
 pub fn quantile(hist: &[u64], q: f64) -> Option<u64> {
-    quantile_from(hist, 0, q)
-}
-
-/// [`quantile`] of a histogram whose buckets below `first` are all empty and left out:
-/// `hist` is its buckets from `first` on.
-pub fn quantile_from(hist: &[u64], first: usize, q: f64) -> Option<u64> {
     let total: u64 = hist.iter().sum();
     if total == 0 {
         return None;
@@ -58,7 +52,7 @@ pub fn quantile_from(hist: &[u64], first: usize, q: f64) -> Option<u64> {
     for (i, &c) in hist.iter().enumerate() {
         seen += c;
         if seen >= rank {
-            return Some(bucket_mid(first + i));
+            return Some(bucket_mid(i));
         }
     }
     None

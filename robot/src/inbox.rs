@@ -42,10 +42,6 @@ struct Counters {
     dropped: u64,
     duplicated: u64,
     hist: Vec<u64>,
-    /// The lowest and highest bucket of `hist` that holds a count (a quantile scans only
-    /// these; `lo > hi` while none does).
-    lo: usize,
-    hi: usize,
     max_ns: u64,
 }
 
@@ -57,7 +53,7 @@ pub struct Inbox {
     scenario: Scenario,
     depth: usize,
     /// Lockstep: the most ticks a beacon can arrive after the tick after it was sent (the
-    /// largest delay plus jitter); older slots can never be due.
+    /// largest delay plus jitter); older slots can never be due. `depth` exceeds it.
     max_late: u64,
     slots: Vec<Slot>,
     links: Vec<(u64, RobotBits)>,
@@ -169,7 +165,6 @@ impl Inbox {
         let c = &mut self.counters[from];
         if c.hist.is_empty() {
             c.hist = vec![0; latency::BUCKETS];
-            (c.lo, c.hi) = (latency::BUCKETS, 0);
         }
         match c.first_seq {
             // A sequence number far below the last one: the sender was restarted.
@@ -215,7 +210,7 @@ impl Inbox {
             // newest arrival wins. A beacon older than the largest delay plus jitter cannot
             // arrive now: its slot is not read.
             let mut heard: Option<(Beacon, bool)> = None;
-            for back in (1..=(self.depth as u64).min(self.max_late + 1)).rev() {
+            for back in (1..=self.max_late + 1).rev() {
                 let Some(m) = k.checked_sub(back) else {
                     continue;
                 };
@@ -321,9 +316,7 @@ impl Inbox {
     fn fold(&mut self) {
         for &(j, b) in &self.pending {
             // Only a stored beacon is delivered, and storing gave its sender a histogram.
-            let (c, b) = (&mut self.counters[j as usize], b as usize);
-            c.hist[b] += 1;
-            (c.lo, c.hi) = (c.lo.min(b), c.hi.max(b));
+            self.counters[j as usize].hist[b as usize] += 1;
         }
         self.pending.clear();
     }
@@ -334,8 +327,6 @@ impl Inbox {
         out.clear();
         for (j, c) in self.counters.iter().enumerate() {
             let Some(first) = c.first_seq else { continue };
-            let hist = c.hist.get(c.lo..=c.hi).unwrap_or(&[]);
-            let quantile = |q: f64| latency::quantile_from(hist, c.lo, q).unwrap_or(0);
             out.push(LinkStat {
                 from: j as u32,
                 reserved: 0,
@@ -344,8 +335,8 @@ impl Inbox {
                 delivered: c.delivered,
                 dropped: c.dropped,
                 duplicated: c.duplicated,
-                p50_ns: quantile(0.5),
-                p99_ns: quantile(0.99),
+                p50_ns: latency::quantile(&c.hist, 0.5).unwrap_or(0),
+                p99_ns: latency::quantile(&c.hist, 0.99).unwrap_or(0),
                 max_ns: c.max_ns,
             });
         }

@@ -146,8 +146,10 @@ impl Route {
         for i in 0..n {
             for j in i + 1..n {
                 if route.segment_free(nodes[i], nodes[j]) {
-                    edge[i * n + j] = dist(nodes[i], nodes[j]);
-                    edge[j * n + i] = dist(nodes[j], nodes[i]);
+                    // `hypot` takes absolute values: one distance serves both directions.
+                    let d = dist(nodes[i], nodes[j]);
+                    edge[i * n + j] = d;
+                    edge[j * n + i] = d;
                 }
             }
         }

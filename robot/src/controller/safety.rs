@@ -192,6 +192,12 @@ pub fn solve_qp(u_nom: [f64; 2], cons: &[HalfPlane]) -> QpSolution {
     }
 }
 
+/// The unit vector (cos θ, sin θ) of `pose`'s heading θ.
+fn heading(pose: [f64; 3]) -> [f64; 2] {
+    let (s, c) = pose[2].sin_cos();
+    [c, s]
+}
+
 /// The barrier of two robots' control points q and q_j kept `reach` apart: its gradient in
 /// q, a = 2(q − q_j), and its value h = |q − q_j|² − reach².
 fn pair_barrier(q: [f64; 2], qj: [f64; 2], reach: f64) -> ([f64; 2], f64) {
@@ -302,9 +308,6 @@ pub struct SafetyFilter {
     /// Skip distant neighbours ([`never_active`](Self::never_active)); off only in the test
     /// that shows the skip changes nothing.
     skip_distant: bool,
-    /// The last heading asked for and its (sine, cosine): a tick asks for the robot's own
-    /// heading several times (the control point, the command's maps both ways).
-    heading_trig: core::cell::Cell<(u64, f64, f64)>,
 }
 
 impl SafetyFilter {
@@ -335,7 +338,6 @@ impl SafetyFilter {
             sides: vec![0.0; p.obstacles.len()],
             at_q: Vec::with_capacity(p.obstacles.len()),
             skip_distant: true,
-            heading_trig: core::cell::Cell::new((0f64.to_bits(), 0.0, 1.0)),
         }
     }
 
@@ -426,7 +428,8 @@ impl SafetyFilter {
         self.dir
     }
 
-    fn choose_direction(&mut self, pose: [f64; 3], u_nom: [f64; 2]) {
+    /// `e`: the unit vector of the robot's heading.
+    fn choose_direction(&mut self, e: [f64; 2], u_nom: [f64; 2]) {
         let speed = u_nom[0].hypot(u_nom[1]);
         if !self.reversing {
             self.dir = 1.0;
@@ -435,41 +438,38 @@ impl SafetyFilter {
         if speed < REVERSE_MIN_MPS {
             return;
         }
-        let (s, c) = self.heading_sin_cos(pose[2]);
-        let along = self.dir * (u_nom[0] * c + u_nom[1] * s) / speed;
+        let along = self.dir * (u_nom[0] * e[0] + u_nom[1] * e[1]) / speed;
         if along < -REVERSE_COS {
             self.dir = -self.dir;
         }
     }
 
-    /// `th.sin_cos()`, computed once for repeated asks with the same heading.
-    fn heading_sin_cos(&self, th: f64) -> (f64, f64) {
-        let (bits, s, c) = self.heading_trig.get();
-        if bits == th.to_bits() {
-            return (s, c);
-        }
-        let (s, c) = th.sin_cos();
-        self.heading_trig.set((th.to_bits(), s, c));
-        (s, c)
-    }
-
     /// The control point q of `pose`: ℓ ahead of the centre (ℓ behind while reversing).
     pub fn point(&self, pose: [f64; 3]) -> [f64; 2] {
-        let (s, c) = self.heading_sin_cos(pose[2]);
+        self.point_along(pose, heading(pose))
+    }
+
+    /// [`point`](Self::point), with `e` the unit vector of the pose's heading.
+    fn point_along(&self, pose: [f64; 3], e: [f64; 2]) -> [f64; 2] {
         let l = self.dir * self.ell;
-        [pose[0] + l * c, pose[1] + l * s]
+        [pose[0] + l * e[0], pose[1] + l * e[1]]
     }
 
     /// The control-point velocity of a unicycle command.
     pub fn to_u(&self, pose: [f64; 3], v: f64, omega: f64) -> [f64; 2] {
-        let (s, c) = self.heading_sin_cos(pose[2]);
+        let (s, c) = pose[2].sin_cos();
         let l = self.dir * self.ell;
         [v * c - l * omega * s, v * s + l * omega * c]
     }
 
     /// The unicycle command of a control-point velocity, clamped to the limits.
     pub fn to_unicycle(&self, pose: [f64; 3], u: [f64; 2]) -> (f64, f64) {
-        let (s, c) = self.heading_sin_cos(pose[2]);
+        self.to_unicycle_along(heading(pose), u)
+    }
+
+    /// [`to_unicycle`](Self::to_unicycle), with `e` the unit vector of the heading.
+    fn to_unicycle_along(&self, e: [f64; 2], u: [f64; 2]) -> (f64, f64) {
+        let [c, s] = e;
         let v = u[0] * c + u[1] * s;
         let w = self.dir * (-u[0] * s + u[1] * c) / self.ell;
         (
@@ -564,11 +564,12 @@ impl SafetyFilter {
         u_nom: [f64; 2],
     ) -> Filtered {
         let pose = sense.pose;
-        self.choose_direction(pose, u_nom);
-        let (s, c) = self.heading_sin_cos(pose[2]);
-        let e = [c, s];
-        let n = [-s, c];
-        let q = self.point(pose);
+        // The heading's unit vector, once for the direction, the control point, the
+        // constraints and the command.
+        let e = heading(pose);
+        let n = [-e[1], e[0]];
+        self.choose_direction(e, u_nom);
+        let q = self.point_along(pose, e);
         let gamma = self.gamma;
         self.cons.clear();
         // The speed and turn-rate limits.
@@ -678,7 +679,7 @@ impl SafetyFilter {
         }
         let u_nom = self.detour(sense, q, u_nom);
         let sol = solve_qp(u_nom, &self.cons);
-        let (v, omega) = self.to_unicycle(pose, sol.u);
+        let (v, omega) = self.to_unicycle_along(e, sol.u);
         Filtered {
             v,
             omega,

@@ -176,9 +176,10 @@ impl SharedEstimate {
             };
             self.x = own.or_else(|| {
                 let n = self.xs.len();
-                let agreed =
-                    agree.is_some_and(|m| n > f && spread(&self.xs) <= m && spread(&self.ys) <= m);
-                (n > 2 * f || agreed).then(|| {
+                let agreed = |xs: &[f64], ys: &[f64]| {
+                    agree.is_some_and(|m| n > f && spread(xs) <= m && spread(ys) <= m)
+                };
+                (n > 2 * f || agreed(&self.xs, &self.ys)).then(|| {
                     let k = (n - 1) / 2;
                     let (_, mx, _) = self.xs.select_nth_unstable_by(k, f64::total_cmp);
                     let mx = *mx;
