@@ -120,6 +120,11 @@ pub struct LatencyStats {
     /// cross-host beacon (after the wait's bound) and ran its controller without it. Such a
     /// tick may differ from the same run on one host.
     pub cross_late_ticks: u64,
+    /// Lockstep across hosts: links to cross-host neighbours whose setup probe had not reached
+    /// this robot when it said ready (the setup wait's bound ran out). Their first ticks'
+    /// beacons may or may not have reached it, so the run may differ from the same run on one
+    /// host there.
+    pub cross_unprobed: u64,
 }
 
 impl LatencyStats {
@@ -136,6 +141,7 @@ impl LatencyStats {
             cross_max_ns: 0,
             cross_hist: [0; latency::BUCKETS],
             cross_late_ticks: 0,
+            cross_unprobed: 0,
         }
     }
 

@@ -128,7 +128,8 @@ pub fn payloads() -> Vec<PayloadLayout> {
             cross_received,
             cross_max_ns,
             cross_hist,
-            cross_late_ticks
+            cross_late_ticks,
+            cross_unprobed
         }),
         layout!(LinkStat {
             from,

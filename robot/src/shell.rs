@@ -40,6 +40,12 @@ const CROSS_HOST_LOOK_EVERY: Duration = Duration::from_micros(200);
 /// Lockstep across hosts, before tick 0: how often a robot publishes its setup probe
 /// ([`BEACON_SETUP`]) and looks for its cross-host neighbours'.
 const PROBE_EVERY: Duration = Duration::from_millis(2);
+/// Lockstep across hosts, before tick 0: how long a robot waits for a probe of each cross-host
+/// neighbour before it says ready without it. Long, because it costs only start-up time and
+/// the tunnels find services slowly on a loaded machine (a two-host paper-7 ran its first
+/// ticks without the other host's beacons after the 2 s this was once, with the test suite on
+/// two cores), and below the supervisor's connect timeout for a run over hosts (over 90 s).
+const SETUP_PROBE_WAIT: Duration = Duration::from_secs(30);
 /// Before tick 0, how often a robot that said ready says it again (the world takes the first).
 const READY_AGAIN_EVERY: Duration = Duration::from_millis(100);
 /// Ticks between latency reports to the supervisor.
@@ -362,7 +368,7 @@ impl Shell {
                     // Ready once the probes have crossed (`probe_step`). A restarted robot
                     // joins a running clock and is ready at once, as on one host.
                     self.probes = true;
-                    self.ready_at = Some(Instant::now() + self.cross_wait);
+                    self.ready_at = Some(Instant::now() + SETUP_PROBE_WAIT);
                     self.probe_step();
                 } else {
                     self.send_cmd(frame.tick, 0.0, 0.0, None, CMD_READY);
@@ -594,7 +600,8 @@ impl Shell {
     /// probe every [`PROBE_EVERY`] until tick 0, and says ready only once a probe of each
     /// cross-host neighbour it subscribed to has reached it (then those links are `live`, and
     /// [`Shell::await_cross_host_beacons`] waits for their beacons from tick 1 on), or after
-    /// `cross_wait` (a neighbour that never started: its link waits from `since_tick + 3`).
+    /// [`SETUP_PROBE_WAIT`] (a neighbour that never started: its link waits from
+    /// `since_tick + 3`, and the links it gave up on are counted in `cross_unprobed`).
     fn probe_step(&mut self) {
         if !self.probing() {
             return;
@@ -613,9 +620,19 @@ impl Shell {
         }
         self.drain_beacons();
         if let Some(at) = self.ready_at {
-            let live = (0..self.links.len())
-                .all(|j| !self.cross[j] || self.links[j].as_ref().is_none_or(|l| l.live));
-            if live || Instant::now() >= at {
+            let unprobed = (0..self.links.len())
+                .filter(|&j| self.cross[j] && self.links[j].as_ref().is_some_and(|l| !l.live))
+                .count();
+            if unprobed == 0 || Instant::now() >= at {
+                if unprobed > 0 {
+                    tracing::warn!(
+                        "robot {}: ready without the setup probes of {unprobed} cross-host \
+                         neighbours after {SETUP_PROBE_WAIT:?}; its first ticks may differ \
+                         from the one-host run",
+                        self.me
+                    );
+                    self.stats.cross_unprobed += unprobed as u64;
+                }
                 self.ready_at = None;
                 self.send_cmd(0, 0.0, 0.0, None, CMD_READY);
             }

@@ -394,11 +394,13 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
     let mut lat = Latency::new();
     let mut cross = Latency::new();
     let mut cross_late_ticks = 0;
+    let mut cross_unprobed = 0;
     for reports in &s.stats {
         for r in reports {
             lat.merge(&r.hist, r.max_ns);
             cross.merge(&r.cross_hist, r.cross_max_ns);
             cross_late_ticks += r.cross_late_ticks;
+            cross_unprobed += r.cross_unprobed;
         }
     }
     let host_records: Vec<summary::HostRecord> = s
@@ -441,6 +443,7 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
         links: &links,
         cross_latency: (!host_records.is_empty()).then_some(&cross),
         cross_late_ticks,
+        cross_unprobed,
         hosts: &host_records,
         placement: &placement,
     };

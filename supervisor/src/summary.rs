@@ -263,8 +263,11 @@ pub struct RunFacts<'a> {
     /// hosts.
     pub cross_latency: Option<&'a Latency>,
     /// Lockstep across hosts: robot-ticks run without a cross-host beacon that was waited
-    /// for (the wait's bound ran out); 0 means the run is the one-host run tick for tick.
+    /// for (the wait's bound ran out).
     pub cross_late_ticks: u64,
+    /// Lockstep across hosts: cross-host links given up on before tick 0 (their setup probe
+    /// never came within the wait). Both 0: the run is the one-host run tick for tick.
+    pub cross_unprobed: u64,
     /// The other hosts.
     pub hosts: &'a [HostRecord],
     /// Per robot: the host it ran on (`None`: home).
@@ -403,6 +406,7 @@ pub fn build(f: &RunFacts<'_>, o: &Outcome) -> Value {
         let mut c = cross.to_json();
         c["method"] = json!("half the round trip of beacons echoed by robots on another host");
         c["late_ticks"] = json!(f.cross_late_ticks);
+        c["unprobed_links"] = json!(f.cross_unprobed);
         doc["latency_cross_host_ns"] = c;
         doc["hosts"] = json!(hosts);
     }

@@ -252,6 +252,8 @@ fn paper_7_split_over_two_hosts_in_lockstep_matches_the_one_host_run_byte_for_by
     assert_eq!(sum["per_robot"][0]["host"], serde_json::Value::Null);
     // No robot ran a tick without a cross-host beacon it waited for.
     assert_eq!(sum["latency_cross_host_ns"]["late_ticks"], 0, "{sum}");
+    // And every cross-host link was relayed before tick 0.
+    assert_eq!(sum["latency_cross_host_ns"]["unprobed_links"], 0, "{sum}");
     let a = std::fs::read(one_out.join("trajectory.csv")).unwrap();
     let b = std::fs::read(out.join("trajectory.csv")).unwrap();
     let lines = |t: &[u8]| -> Vec<String> {
