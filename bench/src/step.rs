@@ -38,6 +38,10 @@ pub struct Args {
     /// The controllers to time, in this order (`fleet bench step` passes its `--controller`).
     #[arg(long, value_delimiter = ',', required = true, value_parser = parse_kind)]
     pub controller: Vec<ControllerKind>,
+    /// Before each timed controller step, write one byte of every cache line of a buffer this
+    /// many KiB large (0: off): the step then runs with cold caches and TLB.
+    #[arg(long, default_value_t = 0)]
+    pub evict_kib: u32,
 }
 
 fn parse_kind(s: &str) -> Result<ControllerKind, String> {
@@ -66,7 +70,7 @@ pub fn run(a: &Args) -> Result<()> {
     for &kind in &a.controller {
         let mut s = base.clone();
         s.controller.kind = kind;
-        let t = time_one(&s, a.warmup, a.ticks)?;
+        let t = time_one(&s, a.warmup, a.ticks, a.evict_kib as usize * 1024)?;
         let n = s.robots.count as f64;
         rows.push(serde_json::json!({
             "controller": kind.as_str(),
@@ -76,13 +80,14 @@ pub fn run(a: &Args) -> Result<()> {
             "world_ns_per_robot": t.world_ns as f64 / (t.ticks.max(1) as f64 * n),
             "controller_allocs_per_tick": t.controller_allocs as f64 / t.ticks.max(1) as f64,
             "world_allocs_per_tick": t.world_allocs as f64 / t.ticks.max(1) as f64,
+            "evict_kib": a.evict_kib,
         }));
     }
     std::fs::write(&a.out, serde_json::Value::Array(rows).to_string())
         .with_context(|| format!("cannot write {}", a.out.display()))
 }
 
-fn time_one(s: &Scenario, warmup: u64, ticks: u64) -> Result<Timing> {
+fn time_one(s: &Scenario, warmup: u64, ticks: u64, evict_bytes: usize) -> Result<Timing> {
     let n = s.robots.count as usize;
     let starts = s
         .start_states()
@@ -111,6 +116,7 @@ fn time_one(s: &Scenario, warmup: u64, ticks: u64) -> Result<Timing> {
     let mut header = TruthHeader::new(n as u32);
     let mut truth = vec![RobotTruth::ZERO; n];
     let mut t = Timing::default();
+    let mut evict = vec![0u8; evict_bytes];
     for k in 0..warmup + ticks {
         let timed = k >= warmup;
         let a0 = Count::now();
@@ -138,6 +144,10 @@ fn time_one(s: &Scenario, warmup: u64, ticks: u64) -> Result<Timing> {
                 sensed: &f.sensed[..f.sensed_count as usize],
             };
             let clock = FixedClock(f.sim_time_s);
+            for b in evict.iter_mut().step_by(64) {
+                *b = b.wrapping_add(1);
+            }
+            std::hint::black_box(&mut evict);
             let c0 = Count::now();
             let s0 = Instant::now();
             let out = ctrls[i].step(&sense, &heard, &clock);

@@ -237,7 +237,8 @@ fn a_lockstep_summary_has_no_realtime_accounting() {
 }
 
 /// `fleet bench step` times the controllers asked for, in that order, with the keys
-/// docs/benchmarks.md names, and the pure hot path allocates nothing per tick.
+/// docs/benchmarks.md names, and the pure hot path allocates nothing per tick, cold caches
+/// (`--evict-kib`) included.
 #[test]
 fn the_step_benchmark_times_the_controllers_asked_for_without_allocating() {
     let doc = bench_json(&[
@@ -251,6 +252,8 @@ fn the_step_benchmark_times_the_controllers_asked_for_without_allocating() {
         "50",
         "--controller",
         "nm-ssc,esc",
+        "--evict-kib",
+        "64",
         "--json",
     ]);
     let rows = doc.as_array().expect("a list of rows");
@@ -264,5 +267,7 @@ fn the_step_benchmark_times_the_controllers_asked_for_without_allocating() {
         assert!(r["world_ns_per_robot"].as_f64().unwrap() > 0.0, "{r}");
         assert_eq!(r["controller_allocs_per_tick"], 0.0, "{r}");
         assert_eq!(r["world_allocs_per_tick"], 0.0, "{r}");
+        // The cold variant reached the peer (and its buffer is not counted as the step's).
+        assert_eq!(r["evict_kib"], 64, "{r}");
     }
 }

@@ -98,6 +98,12 @@ pub enum BenchCmd {
         /// one alone.
         #[arg(long, value_delimiter = ',', default_value = "esc,nm-ssc,gradient", value_parser = parse_controller)]
         controller: Vec<ControllerKind>,
+        /// Before each timed controller step, write one byte of every cache line of a buffer
+        /// this many KiB large (0: off), so that the step finds its data and code out of the
+        /// caches and TLB, as it does in the fleet after the other processes had the core
+        /// (docs/benchmarks.md, "The step, cold").
+        #[arg(long, default_value_t = 0)]
+        evict_kib: u32,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -242,9 +248,10 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             topology,
             ticks,
             controller,
+            evict_kib,
             json,
         } => {
-            let rows = step::measure(&robots, &topology, ticks, &controller)?;
+            let rows = step::measure(&robots, &topology, ticks, &controller, evict_kib)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {

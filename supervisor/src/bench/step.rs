@@ -17,6 +17,7 @@ pub fn measure(
     topologies: &[Topology],
     ticks: u64,
     controllers: &[ControllerKind],
+    evict_kib: u32,
 ) -> Result<Vec<Value>> {
     let dir = std::env::temp_dir().join(format!("fleet-bench-step-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -40,6 +41,8 @@ pub fn measure(
                     out.display().to_string(),
                     "--controller".into(),
                     kinds.join(","),
+                    "--evict-kib".into(),
+                    evict_kib.to_string(),
                 ];
                 let mut kids = vec![spawn_peer(Role::Robot(0), &args)?];
                 wait_all(&mut kids, Duration::from_secs(900))?;
