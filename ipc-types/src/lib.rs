@@ -37,7 +37,7 @@ pub mod world_to_supervisor;
 
 /// Version of every payload layout in this crate. A receiver rejects a message whose
 /// `version` differs: the sender was built from another contract.
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// The largest fleet a payload can describe. Fixed-size arrays keep every payload plain
 /// and zero-copy; a scenario with more robots is refused before anything starts.

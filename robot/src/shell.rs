@@ -42,9 +42,9 @@ const CROSS_HOST_LOOK_EVERY: Duration = Duration::from_micros(200);
 const PROBE_EVERY: Duration = Duration::from_millis(2);
 /// Lockstep across hosts, before tick 0: how long a robot waits for a probe of each cross-host
 /// neighbour before it says ready without it. Long, because it costs only start-up time and
-/// the tunnels find services slowly on a loaded machine (a two-host paper-7 ran its first
-/// ticks without the other host's beacons after the 2 s this was once, with the test suite on
-/// two cores), and below the supervisor's connect timeout for a run over hosts (over 90 s).
+/// the tunnels find services slowly on a loaded machine (with the 2 s this was once, a
+/// two-host paper-7 in CI, the test suite on two cores, differed from the one-host run from
+/// tick 1 on), and below the supervisor's connect timeout for a run over hosts (over 90 s).
 const SETUP_PROBE_WAIT: Duration = Duration::from_secs(30);
 /// Before tick 0, how often a robot that said ready says it again (the world takes the first).
 const READY_AGAIN_EVERY: Duration = Duration::from_millis(100);

@@ -101,7 +101,7 @@ pub enum BenchCmd {
         /// Before each timed controller step, write one byte of every cache line of a buffer
         /// this many KiB large (0: off), so that the step finds its data and code out of the
         /// caches and TLB, as it does in the fleet after the other processes had the core
-        /// (docs/benchmarks.md, "The step, cold").
+        /// (docs/benchmarks.md, "Stop 24: the step cold").
         #[arg(long, default_value_t = 0)]
         evict_kib: u32,
         /// Print JSON instead of a table.
