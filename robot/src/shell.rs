@@ -158,7 +158,7 @@ pub fn run_with(args: &Args, hooks: &mut dyn Hooks) -> Result<()> {
     let scenario: Scenario = toml::from_str(&text)
         .with_context(|| format!("{} is not a resolved scenario", args.scenario.display()))?;
     let mut shell = Shell::open(args, &scenario)?;
-    let parent = lifecycle::parent_pid();
+    let parent = lifecycle::ParentWatch::new();
     shell.send_cmd(0, 0.0, 0.0, None, CMD_HELLO);
     let mut last_frame = Instant::now();
     let silence = Duration::from_secs_f64(scenario.supervisor.lockstep_timeout_s * 2.0 + 2.0);
@@ -175,7 +175,7 @@ pub fn run_with(args: &Args, hooks: &mut dyn Hooks) -> Result<()> {
                 Duration::from_millis(100)
             },
         );
-        if lifecycle::termination_requested() || lifecycle::parent_pid() != parent {
+        if lifecycle::termination_requested() || parent.gone() {
             break;
         }
         let flow = shell.handle_frames(hooks)?;

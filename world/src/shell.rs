@@ -93,7 +93,7 @@ struct Shell {
     acked: u64,
     rejected: u64,
     deadline_misses: u64,
-    parent: u32,
+    parent: lifecycle::ParentWatch,
     /// Robots stopped by a pause fault: no sense frames, no waiting, command held.
     paused: Vec<bool>,
     /// Dead robots whose new process has said hello and got its setup frame.
@@ -241,7 +241,7 @@ impl Shell {
             acked: 0,
             rejected: 0,
             deadline_misses: 0,
-            parent: lifecycle::parent_pid(),
+            parent: lifecycle::ParentWatch::new(),
             paused: vec![false; n],
             joining: vec![false; n],
             actions: faults::process_actions(&scenario),
@@ -298,7 +298,7 @@ impl Shell {
 
     /// After a wait: a SIGTERM/SIGINT or a parent gone ends the loop.
     fn still_wanted(&self) -> Result<(), Abort> {
-        if lifecycle::termination_requested() || lifecycle::parent_pid() != self.parent {
+        if lifecycle::termination_requested() || self.parent.gone() {
             return Err(Abort::Terminated);
         }
         Ok(())
