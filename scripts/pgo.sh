@@ -42,7 +42,7 @@ done
 "$F" bench scale --topology all --robots 8 --rounds 1 --duration 20 > /dev/null
 "$F" bench scale --topology range --robots 64 --rounds 1 --duration 3 > /dev/null
 
-rm -f "$DATA/merged.profdata"
+# Merged outside $DATA, so that the merge does not read its own output.
 "$profdata" merge -o "$work/merged.profdata" "$DATA"
 mv "$work/merged.profdata" "$DATA/merged.profdata"
 RUSTFLAGS="-Cprofile-use=$DATA/merged.profdata" \

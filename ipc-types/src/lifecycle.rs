@@ -33,11 +33,10 @@ pub fn termination_requested() -> bool {
     TERMINATE.load(Ordering::Relaxed)
 }
 
-/// The parent's pid now; compare with the one read at start to see whether the parent died
-/// (the child is re-parented). `PR_SET_PDEATHSIG` normally kills the child first; this is
-/// the belt to its braces. On the per-tick path use [`ParentWatch`], which asks the kernel
-/// at most every [`PARENT_CHECK_EVERY`].
-pub fn parent_pid() -> u32 {
+/// The parent's pid now; [`ParentWatch`] compares it with the one read at start to see
+/// whether the parent died (the child is re-parented). `PR_SET_PDEATHSIG` normally kills the
+/// child first; this is the belt to its braces.
+fn parent_pid() -> u32 {
     // SAFETY: getppid has no preconditions.
     unsafe { libc::getppid() as u32 }
 }

@@ -18,7 +18,6 @@
 //! between them (docs/multihost.md).
 
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::Parser;
@@ -28,7 +27,7 @@ use iceoryx2_link::Link;
 use iceoryx2_link_backend::AllowList;
 use iceoryx2_link_tunnel::Tunnel;
 use ipc_types::ids::{HostName, RunId};
-use ipc_types::services;
+use ipc_types::{lifecycle, services};
 
 /// The tunnel between the hosts of one fleet run.
 #[derive(Debug, Parser)]
@@ -77,29 +76,6 @@ fn local_services(prefix: &str) -> usize {
                 .count()
         })
         .unwrap_or(0)
-}
-
-static TERMINATE: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    TERMINATE.store(true, Ordering::Relaxed);
-}
-
-fn install_handlers() {
-    for sig in [libc::SIGTERM, libc::SIGINT] {
-        // SAFETY: the handler only stores to an atomic; the struct is fully initialised.
-        unsafe {
-            let mut sa: libc::sigaction = core::mem::zeroed();
-            sa.sa_sigaction = on_signal as *const () as usize;
-            libc::sigemptyset(&mut sa.sa_mask);
-            libc::sigaction(sig, &sa, core::ptr::null_mut());
-        }
-    }
-}
-
-fn parent_pid() -> i32 {
-    // SAFETY: getppid has no preconditions.
-    unsafe { libc::getppid() }
 }
 
 fn json_list(items: &[String]) -> String {
@@ -168,7 +144,7 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
     let wake = tunnel
         .listener()
         .map_err(|e| anyhow::anyhow!("cannot create the tunnel's wake listener: {e:?}"))?;
-    let parent = parent_pid();
+    let parent = lifecycle::ParentWatch::new();
     let poll = Duration::from_millis(cli.poll_ms.max(1));
     // Discovery lists every service of the machine's iceoryx2 root and reads the details of
     // every node attached to each: far dearer than propagation (a pass over a 7-robot run's
@@ -222,7 +198,7 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
             tracing_warn(&format!("propagation failed: {e}"));
         }
     };
-    while !TERMINATE.load(Ordering::Relaxed) && parent_pid() == parent {
+    while !lifecycle::termination_requested() && !parent.gone() {
         turn();
         let _ = waitset.wait_and_process_once(|_| {
             let _ = wake.try_wait(|_| {});
@@ -240,7 +216,7 @@ fn tracing_warn(msg: &str) {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    install_handlers();
+    lifecycle::install_termination_handler();
     set_log_level_from_env_or(LogLevel::Error);
     if cli.listen.is_empty() && cli.connect.is_empty() {
         eprintln!("fleet-tunnel: give --listen or --connect (or both)");

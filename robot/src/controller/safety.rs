@@ -457,7 +457,7 @@ impl SafetyFilter {
 
     /// The control-point velocity of a unicycle command.
     pub fn to_u(&self, pose: [f64; 3], v: f64, omega: f64) -> [f64; 2] {
-        let (s, c) = pose[2].sin_cos();
+        let [c, s] = heading(pose);
         let l = self.dir * self.ell;
         [v * c - l * omega * s, v * s + l * omega * c]
     }

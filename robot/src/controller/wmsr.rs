@@ -176,10 +176,11 @@ impl SharedEstimate {
             };
             self.x = own.or_else(|| {
                 let n = self.xs.len();
-                let agreed = |xs: &[f64], ys: &[f64]| {
-                    agree.is_some_and(|m| n > f && spread(xs) <= m && spread(ys) <= m)
-                };
-                (n > 2 * f || agreed(&self.xs, &self.ys)).then(|| {
+                // `||`: the agreement is looked at only when 2F + 1 do not report.
+                let joins = n > 2 * f
+                    || agree
+                        .is_some_and(|m| n > f && spread(&self.xs) <= m && spread(&self.ys) <= m);
+                joins.then(|| {
                     let k = (n - 1) / 2;
                     let (_, mx, _) = self.xs.select_nth_unstable_by(k, f64::total_cmp);
                     let mx = *mx;
