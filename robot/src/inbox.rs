@@ -83,7 +83,8 @@ impl Inbox {
         // or in realtime the largest delay in ticks, plus slack.
         let realtime_ticks =
             (faults::max_delay_ms(scenario) / (scenario.dt_s * 1e3)).ceil() as usize;
-        let depth = (faults::max_delay_ticks(scenario) as usize).max(realtime_ticks) + 3;
+        let max_late = u64::from(faults::max_delay_ticks(scenario));
+        let depth = (max_late as usize).max(realtime_ticks) + 3;
         let empty = Slot {
             beacon: Beacon::zeroed(0),
             valid: false,
@@ -93,7 +94,7 @@ impl Inbox {
             seed: scenario.seed,
             scenario: scenario.clone(),
             depth,
-            max_late: u64::from(faults::max_delay_ticks(scenario)),
+            max_late,
             slots: vec![empty; robots * depth],
             links: vec![(u64::MAX, bits::EMPTY); LINK_HISTORY.max(depth)],
             ge: vec![(0, false); robots],
