@@ -3,7 +3,10 @@
 Usage: results_table.py SWEEPS_DIR RESULTS_MD SEEDS
 
 Everything between the lines "<!-- results:begin -->" and "<!-- results:end -->" of
-RESULTS_MD is replaced; the rest of the file (the discussion) is kept.
+RESULTS_MD is replaced; the rest of the file (the discussion) is kept. A configuration with no
+sweep in SWEEPS_DIR keeps its row from RESULTS_MD as it was (scripts/results.sh's ONLY= on a
+fresh machine, where the other configurations' sweeps of the last full run are not on disk:
+right only if their controllers' runs are unchanged).
 """
 import json
 import pathlib
@@ -25,6 +28,20 @@ def fmt(v, digits=2):
     return "–" if v is None else f"{v:.{digits}f}"
 
 
+def old_rows(text):
+    """The rows of the tables in `text`, keyed by (scenario, configuration label)."""
+    rows, scen = {}, None
+    for line in text.splitlines():
+        if line.startswith("### "):
+            scen = line[4:].split(" (")[0].strip()
+        elif scen and line.startswith("| ") and not line.startswith("| configuration"):
+            rows[(scen, line.split(" | ")[0][2:])] = line
+    return rows
+
+
+OLD = {}
+
+
 def table(base, scen):
     lines = [
         f"### {scen}",
@@ -37,6 +54,8 @@ def table(base, scen):
     for key, label in ROWS:
         p = base / scen / key / "sweep.json"
         if not p.exists():
+            if (scen, label) in OLD:
+                lines.append(OLD[(scen, label)])
             continue
         s = json.loads(p.read_text())
         nt = s["normalised_time"]
@@ -51,6 +70,9 @@ def table(base, scen):
 
 def main():
     base, md, seeds = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]), sys.argv[3]
+    if md.exists():
+        begin, _, rest = md.read_text().partition("<!-- results:begin -->")
+        OLD.update(old_rows(rest.partition("<!-- results:end -->")[0]))
     untuned_seeds = sys.argv[4] if len(sys.argv) > 4 else None
     body = [
         "<!-- results:begin -->",
@@ -113,11 +135,11 @@ def main():
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
             "written and frozen before any controller ran on them (ten sets, each written "
-            "before the revision that first ran it). This revision's change, a way round that "
-            "skips a corner only with room to spare and gives one up only when clearly blocked "
-            "(`ADVANCE_M`, `HOLD_M`, docs/controllers.md §4), was found on `maze-lamp-6` of the "
-            "tenth set after that set's blind first run, and chosen between two versions on its "
-            "`far-disc-9` (docs/results.md, discussion).",
+            "before the revision that first ran it). This revision's change (gradient only: its "
+            "readings corrected for each robot's level once its running fit is settled, and a "
+            "robot that hears no one going back to where it last heard the team, "
+            "docs/controllers.md §4) came from diagnosing `narrow-gauss-6` of the third set "
+            "(docs/results.md, discussion).",
         ]
         for u, role in untuned:
             if (base / u).exists():

@@ -1073,6 +1073,12 @@ impl QuadFit {
         self.fitted().map(|f| f.chosen.theta)
     }
 
+    /// Whether the chosen model has [`MIN_FIT_DOF`] degrees of freedom or more, so that what
+    /// it says of each robot's level is more than the prior.
+    pub fn settled(&self) -> bool {
+        self.fitted().is_some_and(|f| f.chosen.dof >= MIN_FIT_DOF)
+    }
+
     /// What the fit `theta` ([`solution`](Self::solution)) says a reading of the robot in
     /// `slot` with heading `heading` holds besides the field: that robot's own level offset
     /// and the heading term.
@@ -1699,10 +1705,6 @@ const LOCAL_NEIGHBOURS: usize = 3;
 /// forgets its readings as if the robot drove at full speed.
 pub const MISFIT_RATIO: f64 = 3.0;
 
-/// The running fit corrects readings for offsets and the heading term only once its peak is
-/// this certain (standard deviation, metres): before, its offsets are guesses.
-pub const ESTABLISHED_STD_M: f64 = 0.02;
-
 /// Own readings kept for pairing with the neighbours' readings of the same tick.
 const HISTORY: usize = 16;
 
@@ -1726,6 +1728,8 @@ pub enum Mode {
     Ascend,
     /// To the shared source estimate.
     Settle,
+    /// Hearing no one, with no estimate: back to where the neighbours were last heard.
+    Rejoin,
 }
 
 /// The cooperative gradient controller.
@@ -1760,6 +1764,8 @@ pub struct Gradient {
     mode: Mode,
     plane: Option<Plane>,
     route: Route,
+    /// The centre of the neighbours of the last tick on which any was heard.
+    last_heard: Option<[f64; 2]>,
 }
 
 impl Gradient {
@@ -1800,6 +1806,7 @@ impl Gradient {
             mode: Mode::Esc,
             plane: None,
             route,
+            last_heard: None,
         }
     }
 
@@ -1911,15 +1918,23 @@ impl Controller for Gradient {
             }
         }
         let in_view = self.pts.len();
+        if in_view > 1 {
+            let n = (in_view - 1) as f64;
+            let (sx, sy) = self.pts[1..]
+                .iter()
+                .fold((0.0, 0.0), |(a, b), p| (a + p[0], b + p[1]));
+            self.last_heard = Some([sx / n, sy / n]);
+        }
         // Compared with each other, the readings are corrected for what the running fit knows
-        // of each robot's offset and of the heading term, so that what is left is the field.
+        // of each robot's offset and of the heading term, so that what is left is the field —
+        // once the fit has readings enough to know more of the offsets than its prior. Far
+        // from a faint source the offsets (gain mismatch times the ambient light) are all the
+        // plane through uncorrected readings sees, and a team that climbs it together keeps
+        // it: it ran away up it (`narrow-gauss-6`, docs/results.md). Until stop 25 the
+        // corrections waited for an established peak (standard deviation 2 cm).
         self.corrected.clear();
         self.corrected.extend_from_slice(&self.pts);
-        let established = self
-            .fit
-            .peak()
-            .is_some_and(|p| p.std_m <= ESTABLISHED_STD_M);
-        if let Some(theta) = self.fit.solution().filter(|_| established) {
+        if let Some(theta) = self.fit.solution().filter(|_| self.fit.settled()) {
             for k in 0..self.pts.len() {
                 let slot = if k == 0 { OWN } else { self.ids[k] as usize };
                 self.corrected[k][2] -= self.fit.bias(&theta, slot, self.headings[k]);
@@ -2046,7 +2061,25 @@ impl Controller for Gradient {
                 }
                 (Mode::Ascend, coop(clamp_norm(up, self.v_max)))
             }
+            (_, None, _)
+                if in_view == 1
+                    && self.last_heard.is_some_and(|c| {
+                        (c[0] - pos[0]).hypot(c[1] - pos[1]) > self.formation.spacing()
+                    }) =>
+            {
+                // Hearing no one and knowing nothing: the team went on without this robot
+                // (out of range, behind a wall). Where it was last heard it was nearer to
+                // whatever it climbed to; there the robot may hear it again.
+                let c = self.last_heard.unwrap_or(pos);
+                let leg = self.route.leg(pos, c);
+                let pull = leg.velocity(pos, self.gain * leg.length);
+                (Mode::Rejoin, coop(clamp_norm(pull, self.v_max)))
+            }
             _ => {
+                if in_view == 1 {
+                    // Arrived where the team was last heard, and still alone.
+                    self.last_heard = None;
+                }
                 // Alone, with no estimate: the ESC baseline, unless the slope of the robot's
                 // own running fit (its readings along its own path) leads into an obstacle;
                 // then, as an ascending team does, the way round it.
@@ -2630,6 +2663,61 @@ mod tests {
         ];
         g.step(&sense(3), &line, &FixedClock(0.03));
         assert_eq!(g.mode(), Mode::Esc);
+    }
+
+    #[test]
+    fn a_robot_that_lost_its_team_goes_back_to_where_it_last_heard_it_then_seeks_alone() {
+        use crate::controller::FixedClock;
+        let flat = 1.0;
+        let mut g = Gradient::new(&params(3));
+        let own = [0.0, 0.0];
+        let two = [nb(1, 0, [0.8, 0.3], flat), nb(2, 0, [1.2, 0.7], flat)];
+        g.step(&sense_at(0, own, flat), &two, &FixedClock(0.0));
+        assert_ne!(g.mode(), Mode::Rejoin);
+        // No one heard any more, no estimate: back to the neighbours' centre (1.0, 0.5),
+        // ahead of a robot facing +x.
+        let out = g.step(&sense_at(1, own, flat), &[], &FixedClock(0.01));
+        assert_eq!(g.mode(), Mode::Rejoin);
+        assert!(out.v > 0.0, "{out:?}");
+        // Arrived (within a crowd spacing) and still alone: the ESC baseline, for good.
+        g.step(&sense_at(2, [0.95, 0.5], flat), &[], &FixedClock(0.02));
+        assert_eq!(g.mode(), Mode::Esc);
+        g.step(&sense_at(3, own, flat), &[], &FixedClock(0.03));
+        assert_eq!(g.mode(), Mode::Esc);
+    }
+
+    #[test]
+    fn a_team_in_a_flat_field_sees_through_its_sensors_offsets_once_its_fit_is_settled() {
+        use crate::controller::FixedClock;
+        // Five robots in a fixed formation drive east together over a flat field; their
+        // sensors' fixed offsets tilt the plane through one tick's readings by 0.1 per metre
+        // eastwards. Each robot's readings along its own path are flat, so the settled
+        // running fit puts the tilt in the levels, and the corrected plane loses it.
+        let formation = [
+            [0.0, 0.0],
+            [0.5, 0.4],
+            [0.5, -0.4],
+            [-0.5, 0.4],
+            [-0.5, -0.4],
+        ];
+        let z = |k: usize| 1.0 + 0.1 * formation[k][0];
+        let mut g = Gradient::new(&params(5));
+        let mut slopes = Vec::new();
+        for tick in 0..300u64 {
+            let dx = 0.005 * tick as f64;
+            let at = |k: usize| [formation[k][0] + dx, formation[k][1]];
+            let nbs: Vec<Neighbour> = (1..5).map(|k| nb(k as u32, tick, at(k), z(k))).collect();
+            g.step(
+                &sense_at(tick, at(0), z(0)),
+                &nbs,
+                &FixedClock(tick as f64 * 0.01),
+            );
+            slopes.push(g.plane().map(|p| p.gradient[0].hypot(p.gradient[1])));
+        }
+        let first = slopes[0].unwrap();
+        let last = slopes[299].unwrap();
+        assert!((first - 0.1).abs() < 1e-9, "{first}");
+        assert!(last < 0.02, "{last}");
     }
 
     #[test]
