@@ -866,6 +866,20 @@ impl QuadFit {
         }
     }
 
+    /// Forgets every reading (without allocating: the slots are kept, emptied).
+    pub fn clear(&mut self) {
+        if self.origin.is_none() && self.active.is_empty() {
+            return;
+        }
+        for &k in &self.active {
+            self.slots[k] = Slot::default();
+        }
+        self.active.clear();
+        self.origin = None;
+        self.last = [0.0; 2];
+        self.cache.take();
+    }
+
     /// Forgets everything the robot in `slot` has said.
     pub fn forget(&mut self, slot: usize) {
         let Some(s) = self.slots.get_mut(slot) else {

@@ -43,8 +43,8 @@ use super::esc::phase;
 use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
-    clamp_norm, deadband, fit_plane, lone_climb_round, trim, Formation, NoiseLevel, Plane, QuadFit,
-    DEADBAND_M, MISFIT_RATIO, OWN,
+    clamp_norm, deadband, fit_plane, lone_climb_round, trim, Formation, Fresh, NoiseLevel, Plane,
+    QuadFit, DEADBAND_M, MISFIT_RATIO, OWN,
 };
 use super::route::Route;
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
@@ -160,6 +160,13 @@ pub struct NmSsc {
     pts: Vec<[f64; 3]>,
     headings: Vec<f64>,
     keep: Vec<bool>,
+    /// Who took each reading of `pts` (the own one: [`OWN`]) and at which tick.
+    ids: Vec<usize>,
+    ticks: Vec<u64>,
+    /// While the robot gathers ([`NmSsc::gather`]): a running fit of the team's readings with
+    /// one level per robot, which tells each robot's sensor offset; empty otherwise.
+    team: QuadFit,
+    fresh: Fresh,
     scratch: Vec<[f64; 2]>,
     resid: Vec<f64>,
     dedup: Dedup,
@@ -206,6 +213,10 @@ impl NmSsc {
             pts: Vec::with_capacity(MAX_ROBOTS + 1),
             headings: Vec::with_capacity(MAX_ROBOTS + 1),
             keep: Vec::with_capacity(MAX_ROBOTS + 1),
+            ids: Vec::with_capacity(MAX_ROBOTS + 1),
+            ticks: Vec::with_capacity(MAX_ROBOTS + 1),
+            team: QuadFit::default(),
+            fresh: Fresh::default(),
             scratch: Vec::with_capacity(MAX_ROBOTS + 1),
             resid: vec![0.0; MAX_ROBOTS + 1],
             dedup: Dedup::default(),
@@ -236,10 +247,14 @@ impl NmSsc {
         self.pts.clear();
         self.headings.clear();
         self.keep.clear();
+        self.ids.clear();
+        self.ticks.clear();
         self.dedup.clear();
         self.pts.push([pose[0], pose[1], j]);
         self.headings.push(pose[2]);
         self.keep.push(true);
+        self.ids.push(OWN);
+        self.ticks.push(tick);
         for nb in neighbours {
             let fresh = tick.saturating_sub(nb.tick) <= SILENT_AFTER_TICKS;
             let ok = nb.light.is_finite() && nb.pose.iter().all(|v| v.is_finite());
@@ -247,6 +262,8 @@ impl NmSsc {
                 self.pts.push([nb.pose[0], nb.pose[1], nb.light]);
                 self.headings.push(nb.pose[2]);
                 self.keep.push(true);
+                self.ids.push(nb.id as usize);
+                self.ticks.push(nb.tick);
             }
         }
     }
@@ -261,9 +278,21 @@ impl NmSsc {
     /// team is left to its own dither and W-MSR: it cannot drift out of hearing, and with the
     /// climb on in `all` topology the testbed's paper-7 with robot 6 lying lost 3 of 20 runs.
     /// The neighbours heard are this tick's [`readings`](Self::readings) after the own one.
-    fn gather(&mut self, pos: [f64; 2], dead: usize) -> [f64; 2] {
+    ///
+    /// The slope is that of the readings less each robot's sensor offset, as a running fit of
+    /// the team's readings with one level per robot knows it (`team`, fading with the robot's
+    /// own `travel` in metres, as the own fit does), once that fit is settled. Far from a faint
+    /// source the offsets (a gain mismatch leaves δ_i·A of ambient light in main − ref) are
+    /// all that a plane through one tick's readings sees; they do not change from tick to
+    /// tick, so no test of the slope against the noise rejects them, and a team that climbs
+    /// them together keeps its formation and so the same tilt: it ran away up it
+    /// (`narrow-gauss-6`, 20 m in 30 s; docs/results.md). gradient corrects its readings the
+    /// same way, from its own fit, which holds the team's readings anyway. This rewrites this
+    /// tick's readings (`pts`): nothing after the gathering reads them.
+    fn gather(&mut self, pos: [f64; 2], dead: usize, travel: f64) -> [f64; 2] {
         let heard = self.pts.len() - 1;
         if heard == 0 || heard + 1 + dead >= self.robots {
+            self.team.clear();
             return [0.0; 2];
         }
         let sum = self.pts[1..]
@@ -278,7 +307,22 @@ impl NmSsc {
         } else {
             [0.0; 2]
         };
-        // Where the team's readings slope beyond doubt, the team climbs it together.
+        // What the team's running fit knows of each robot's offset (and of the heading term)
+        // taken out, and where the readings then slope beyond doubt, the team climbs it
+        // together.
+        self.team
+            .fade((-travel / self.fit_memory_m.max(1e-6)).exp());
+        for k in 0..self.pts.len() {
+            let (id, p) = (self.ids[k], self.pts[k]);
+            if id == OWN || self.fresh.pass(id, self.ticks[k]) {
+                self.team.add(id, [p[0], p[1]], self.headings[k], p[2], 1.0);
+            }
+        }
+        if let Some(theta) = self.team.solution().filter(|_| self.team.settled()) {
+            for k in 0..self.pts.len() {
+                self.pts[k][2] -= self.team.bias(&theta, self.ids[k], self.headings[k]);
+            }
+        }
         if let Some(g) = self.team_slope(Trimming::LeaveOneOut) {
             u = [u[0] + TEAM_ASCENT_M_S * g[0], u[1] + TEAM_ASCENT_M_S * g[1]];
         }
@@ -510,8 +554,10 @@ impl Controller for NmSsc {
         let mut u_coop = self.filter.spread(sense, neighbours);
         // No estimate and a field flat to the own fit: keep with the team and climb with it.
         if slot.is_none() && self.fit.candidate().is_none() {
-            let gather = self.gather(pos, sense.dead.len());
+            let gather = self.gather(pos, sense.dead.len(), self.last_v.abs() * sense.dt_s);
             u_coop = [u_coop[0] + gather[0], u_coop[1] + gather[1]];
+        } else {
+            self.team.clear();
         }
         if let Some((_, slot)) = slot {
             // Straight at the slot where nothing is in the way, else at the first corner of
@@ -691,6 +737,70 @@ mod tests {
             .is_none_or(|u| u[0] < 0.0));
     }
 
+    /// Six robots of a team of eight, in a fixed formation, gather over a flat field, driving
+    /// east together. Their sensors' fixed offsets tilt the plane through one tick's readings
+    /// by 0.1 per metre eastwards, and that tilt is the same every tick, so the test of the
+    /// slope against the noise takes it for the field: the team climbs east. Each robot's
+    /// own readings along its path are flat, so once the team's running fit is settled it
+    /// puts the tilt in the robots' levels, and the corrected readings no longer slope.
+    #[test]
+    fn a_gathering_team_sees_through_its_sensors_offsets_once_its_fit_is_settled() {
+        let formation = [
+            [0.0, 0.0],
+            [0.5, 0.4],
+            [0.5, -0.4],
+            [-0.5, 0.4],
+            [-0.5, -0.4],
+            [0.0, 0.6],
+        ];
+        let mut p = params(true);
+        p.robots = 8;
+        let mut c = NmSsc::new(&p);
+        assert_eq!(c.f, 1);
+        let mut climbs = Vec::new();
+        for tick in 0..300u64 {
+            let dx = 0.005 * tick as f64;
+            let at = |k: usize| [formation[k][0] + dx, formation[k][1]];
+            // Sensor noise: uniform, ±0.01, from a hash of robot and tick (splitmix64's).
+            let noise = |k: usize| {
+                let mut h = (tick * 8 + k as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                h = (h ^ (h >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+                h = (h ^ (h >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+                h ^= h >> 31;
+                0.02 * ((h >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
+            };
+            let z = |k: usize| 1.0 + 0.1 * formation[k][0] + noise(k);
+            let nbs: Vec<Neighbour> = (1..formation.len())
+                .map(|k| Neighbour {
+                    tick,
+                    pose: [at(k)[0], at(k)[1], 0.0],
+                    light: z(k),
+                    ..neighbour(k as u32, at(k), None)
+                })
+                .collect();
+            c.readings(tick, [at(0)[0], at(0)[1], 0.0], z(0), &nbs);
+            climbs.push(c.gather(at(0), 0, 0.005));
+        }
+        let first = climbs[0];
+        assert!(
+            (first[0].hypot(first[1]) - TEAM_ASCENT_M_S).abs() < 1e-9
+                && first[0] > 0.95 * TEAM_ASCENT_M_S,
+            "uncorrected, the offsets' tilt is climbed: {first:?}"
+        );
+        assert!(climbs[..5].iter().all(|u| u[0] > 0.9 * TEAM_ASCENT_M_S));
+        // Settled, what is left is the noise: five readings after one is left out slope
+        // beyond 3 standard errors on many ticks, but every way, so the team does not go
+        // anywhere on the whole (the uncorrected tilt: 0.3 m/s east on every tick).
+        let n = climbs[100..].len() as f64;
+        let mean = climbs[100..]
+            .iter()
+            .fold([0.0; 2], |s, u| [s[0] + u[0] / n, s[1] + u[1] / n]);
+        assert!(
+            mean[0].hypot(mean[1]) < 0.2 * TEAM_ASCENT_M_S,
+            "the mean climb {mean:?}"
+        );
+    }
+
     fn neighbour(id: u32, p: [f64; 2], estimate: Option<[f64; 2]>) -> Neighbour {
         Neighbour {
             id,
@@ -824,19 +934,19 @@ mod tests {
         };
         // 2 m east of the centre (0, 0): pulled back west by pull · (2 − TETHER_M).
         flat(&mut c, [2.0, 0.0], 0, &nbs);
-        let u = c.gather([2.0, 0.0], 0);
+        let u = c.gather([2.0, 0.0], 0, 0.0);
         let want = (c.pull * (2.0 - TETHER_M)).min(c.v_max);
         assert!((u[0] + want).abs() < 1e-9 && u[1].abs() < 1e-9, "{u:?}");
         // Within the tether: nothing.
         flat(&mut c, [0.5, 0.0], 0, &nbs);
-        assert_eq!(c.gather([0.5, 0.0], 0), [0.0; 2]);
+        assert_eq!(c.gather([0.5, 0.0], 0, 0.0), [0.0; 2]);
         // Hearing every live teammate (four neighbours, five dead, itself): nothing either.
         flat(&mut c, [2.0, 0.0], 0, &nbs);
-        assert_eq!(c.gather([2.0, 0.0], 5), [0.0; 2]);
+        assert_eq!(c.gather([2.0, 0.0], 5, 0.0), [0.0; 2]);
         // A neighbour silent too long does not count.
         let stale = [neighbour(1, [3.0, 0.0], None)];
         flat(&mut c, [0.0, 0.0], 1000, &stale);
-        assert_eq!(c.gather([0.0, 0.0], 0), [0.0; 2]);
+        assert_eq!(c.gather([0.0, 0.0], 0, 0.0), [0.0; 2]);
         // On a team slope rising north, it climbs north at TEAM_ASCENT_M_S.
         let mut sloped = nbs.to_vec();
         sloped.push(neighbour(5, [0.2, -0.4], None));
@@ -844,7 +954,7 @@ mod tests {
             nb.light = 1.0 + 0.5 * nb.pose[1];
         }
         c.readings(0, [0.5, 0.0, 0.0], 1.0, &sloped);
-        let u = c.gather([0.5, 0.0], 0);
+        let u = c.gather([0.5, 0.0], 0, 0.0);
         assert!(
             u[0].abs() < 1e-6 && (u[1] - TEAM_ASCENT_M_S).abs() < 1e-6,
             "{u:?}"
