@@ -1087,10 +1087,13 @@ impl QuadFit {
         self.fitted().map(|f| f.chosen.theta)
     }
 
-    /// Whether the chosen model has [`MIN_FIT_DOF`] degrees of freedom or more, so that what
-    /// it says of each robot's level is more than the prior.
-    pub fn settled(&self) -> bool {
-        self.fitted().is_some_and(|f| f.chosen.dof >= MIN_FIT_DOF)
+    /// The [`solution`](Self::solution) of a settled fit, one whose chosen model has
+    /// [`MIN_FIT_DOF`] degrees of freedom or more, so that what it says of each robot's level
+    /// ([`bias`](Self::bias)) is more than the prior; `None` before.
+    pub fn settled_solution(&self) -> Option<[f64; NF]> {
+        self.fitted()
+            .filter(|f| f.chosen.dof >= MIN_FIT_DOF)
+            .map(|f| f.chosen.theta)
     }
 
     /// What the fit `theta` ([`solution`](Self::solution)) says a reading of the robot in
@@ -1948,7 +1951,7 @@ impl Controller for Gradient {
         // corrections waited for an established peak (standard deviation 2 cm).
         self.corrected.clear();
         self.corrected.extend_from_slice(&self.pts);
-        if let Some(theta) = self.fit.solution().filter(|_| self.fit.settled()) {
+        if let Some(theta) = self.fit.settled_solution() {
             for k in 0..self.pts.len() {
                 let slot = if k == 0 { OWN } else { self.ids[k] as usize };
                 self.corrected[k][2] -= self.fit.bias(&theta, slot, self.headings[k]);
@@ -2057,6 +2060,11 @@ impl Controller for Gradient {
         // else up the gradient, else the ESC baseline; and the push that spreads a crowd.
         let push = self.filter.spread(sense, neighbours);
         let coop = |u: [f64; 2]| deadband([u[0] + push[0], u[1] + push[1]], self.gain * DEADBAND_M);
+        // Where a robot that hears no one goes back to: where it last heard the team, while
+        // that is more than a spacing away.
+        let rejoin = self.last_heard.filter(|c| {
+            in_view == 1 && (c[0] - pos[0]).hypot(c[1] - pos[1]) > self.formation.spacing()
+        });
         let (mode, u_nom) = match (in_view >= 3, shared, self.plane) {
             (_, Some(x), _) => {
                 let slot = self.formation.slot(pos, neighbours, x);
@@ -2075,16 +2083,11 @@ impl Controller for Gradient {
                 }
                 (Mode::Ascend, coop(clamp_norm(up, self.v_max)))
             }
-            (_, None, _)
-                if in_view == 1
-                    && self.last_heard.is_some_and(|c| {
-                        (c[0] - pos[0]).hypot(c[1] - pos[1]) > self.formation.spacing()
-                    }) =>
-            {
+            (_, None, _) if rejoin.is_some() => {
                 // Hearing no one and knowing nothing: the team went on without this robot
                 // (out of range, behind a wall). Where it was last heard it was nearer to
                 // whatever it climbed to; there the robot may hear it again.
-                let c = self.last_heard.unwrap_or(pos);
+                let c = rejoin.unwrap_or(pos);
                 let leg = self.route.leg(pos, c);
                 let pull = leg.velocity(pos, self.gain * leg.length);
                 (Mode::Rejoin, coop(clamp_norm(pull, self.v_max)))

@@ -318,7 +318,7 @@ impl NmSsc {
                 self.team.add(id, [p[0], p[1]], self.headings[k], p[2], 1.0);
             }
         }
-        if let Some(theta) = self.team.solution().filter(|_| self.team.settled()) {
+        if let Some(theta) = self.team.settled_solution() {
             for k in 0..self.pts.len() {
                 self.pts[k][2] -= self.team.bias(&theta, self.ids[k], self.headings[k]);
             }
