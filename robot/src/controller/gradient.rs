@@ -2710,14 +2710,8 @@ mod tests {
         // sensors' fixed offsets tilt the plane through one tick's readings by 0.1 per metre
         // eastwards. Each robot's readings along its own path are flat, so the settled
         // running fit puts the tilt in the levels, and the corrected plane loses it.
-        let formation = [
-            [0.0, 0.0],
-            [0.5, 0.4],
-            [0.5, -0.4],
-            [-0.5, 0.4],
-            [-0.5, -0.4],
-        ];
-        let z = |k: usize| 1.0 + 0.1 * formation[k][0];
+        use crate::controller::offset_team::{reading as z, FORMATION};
+        let formation = &FORMATION[..5];
         let mut g = Gradient::new(&params(5));
         let mut slopes = Vec::new();
         for tick in 0..300u64 {

@@ -156,3 +156,25 @@ pub(crate) mod lone_wall {
         [0.1 * a.cos(), 0.1 * (1.7 * a).sin(), a]
     }
 }
+
+/// The case both cooperative controllers' offset tests use: a team in a fixed formation that
+/// drives together over a flat field, its sensors' fixed offsets tilting the plane through one
+/// tick's readings by 0.1 per metre eastwards.
+#[cfg(test)]
+pub(crate) mod offset_team {
+    /// The robots' places in the formation (robot 0 first): five, and a sixth for a team that
+    /// must leave one reading out and still test the plane.
+    pub const FORMATION: [[f64; 2]; 6] = [
+        [0.0, 0.0],
+        [0.5, 0.4],
+        [0.5, -0.4],
+        [-0.5, 0.4],
+        [-0.5, -0.4],
+        [0.0, 0.6],
+    ];
+
+    /// Robot `k`'s reading without noise: 1 and its offset, 0.1 per metre of its place east.
+    pub fn reading(k: usize) -> f64 {
+        1.0 + 0.1 * FORMATION[k][0]
+    }
+}

@@ -745,14 +745,7 @@ mod tests {
     /// puts the tilt in the robots' levels, and the corrected readings no longer slope.
     #[test]
     fn a_gathering_team_sees_through_its_sensors_offsets_once_its_fit_is_settled() {
-        let formation = [
-            [0.0, 0.0],
-            [0.5, 0.4],
-            [0.5, -0.4],
-            [-0.5, 0.4],
-            [-0.5, -0.4],
-            [0.0, 0.6],
-        ];
+        use crate::controller::offset_team::{reading, FORMATION as formation};
         let mut p = params(true);
         p.robots = 8;
         let mut c = NmSsc::new(&p);
@@ -769,7 +762,7 @@ mod tests {
                 h ^= h >> 31;
                 0.02 * ((h >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
             };
-            let z = |k: usize| 1.0 + 0.1 * formation[k][0] + noise(k);
+            let z = |k: usize| reading(k) + noise(k);
             let nbs: Vec<Neighbour> = (1..formation.len())
                 .map(|k| Neighbour {
                     tick,
