@@ -868,9 +868,6 @@ impl QuadFit {
 
     /// Forgets every reading (without allocating: the slots are kept, emptied).
     pub fn clear(&mut self) {
-        if self.origin.is_none() && self.active.is_empty() {
-            return;
-        }
         for &k in &self.active {
             self.slots[k] = Slot::default();
         }
@@ -1087,13 +1084,22 @@ impl QuadFit {
         self.fitted().map(|f| f.chosen.theta)
     }
 
-    /// The [`solution`](Self::solution) of a settled fit, one whose chosen model has
-    /// [`MIN_FIT_DOF`] degrees of freedom or more, so that what it says of each robot's level
-    /// ([`bias`](Self::bias)) is more than the prior; `None` before.
-    pub fn settled_solution(&self) -> Option<[f64; NF]> {
-        self.fitted()
+    /// Takes out of each reading of `pts` (of the robot in slot `slot(k)`, with heading
+    /// `headings[k]`) what the fit says it holds besides the field ([`bias`](Self::bias)): its
+    /// robot's level and the heading term. Only once the fit is settled, its chosen model
+    /// having [`MIN_FIT_DOF`] degrees of freedom or more, so that what it says of each level is
+    /// more than the prior; before, the readings are left as they are.
+    pub fn correct(&self, pts: &mut [[f64; 3]], headings: &[f64], slot: impl Fn(usize) -> usize) {
+        let Some(theta) = self
+            .fitted()
             .filter(|f| f.chosen.dof >= MIN_FIT_DOF)
             .map(|f| f.chosen.theta)
+        else {
+            return;
+        };
+        for (k, p) in pts.iter_mut().enumerate() {
+            p[2] -= self.bias(&theta, slot(k), headings[k]);
+        }
     }
 
     /// What the fit `theta` ([`solution`](Self::solution)) says a reading of the robot in
@@ -1951,12 +1957,14 @@ impl Controller for Gradient {
         // corrections waited for an established peak (standard deviation 2 cm).
         self.corrected.clear();
         self.corrected.extend_from_slice(&self.pts);
-        if let Some(theta) = self.fit.settled_solution() {
-            for k in 0..self.pts.len() {
-                let slot = if k == 0 { OWN } else { self.ids[k] as usize };
-                self.corrected[k][2] -= self.fit.bias(&theta, slot, self.headings[k]);
+        let ids = &self.ids;
+        self.fit.correct(&mut self.corrected, &self.headings, |k| {
+            if k == 0 {
+                OWN
+            } else {
+                ids[k] as usize
             }
-        }
+        });
         let alpha = (sense.dt_s / MISFIT_TAU_S).clamp(0.0, 1.0);
         if self.f > 0
             && self
@@ -2065,8 +2073,8 @@ impl Controller for Gradient {
         let rejoin = self.last_heard.filter(|c| {
             in_view == 1 && (c[0] - pos[0]).hypot(c[1] - pos[1]) > self.formation.spacing()
         });
-        let (mode, u_nom) = match (in_view >= 3, shared, self.plane) {
-            (_, Some(x), _) => {
+        let (mode, u_nom) = match (in_view >= 3, shared, self.plane, rejoin) {
+            (_, Some(x), _, _) => {
                 let slot = self.formation.slot(pos, neighbours, x);
                 // Straight at the slot, or, where an obstacle is in the way, at the next
                 // corner of the way round it, as fast as the whole way's length asks.
@@ -2074,7 +2082,7 @@ impl Controller for Gradient {
                 let pull = leg.velocity(pos, self.gain * leg.length);
                 (Mode::Settle, coop(clamp_norm(pull, self.v_max)))
             }
-            (true, None, Some(_)) if local.is_some() => {
+            (true, None, Some(_), _) if local.is_some() => {
                 let g = local.map_or([0.0; 2], |pl| pl.gradient);
                 let mut up = [self.gain * g[0], self.gain * g[1]];
                 // Where the slope leads into an obstacle, the way round it, at the same speed.
@@ -2083,11 +2091,10 @@ impl Controller for Gradient {
                 }
                 (Mode::Ascend, coop(clamp_norm(up, self.v_max)))
             }
-            (_, None, _) if rejoin.is_some() => {
+            (_, None, _, Some(c)) => {
                 // Hearing no one and knowing nothing: the team went on without this robot
                 // (out of range, behind a wall). Where it was last heard it was nearer to
                 // whatever it climbed to; there the robot may hear it again.
-                let c = rejoin.unwrap_or(pos);
                 let leg = self.route.leg(pos, c);
                 let pull = leg.velocity(pos, self.gain * leg.length);
                 (Mode::Rejoin, coop(clamp_norm(pull, self.v_max)))

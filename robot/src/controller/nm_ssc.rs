@@ -318,11 +318,8 @@ impl NmSsc {
                 self.team.add(id, [p[0], p[1]], self.headings[k], p[2], 1.0);
             }
         }
-        if let Some(theta) = self.team.settled_solution() {
-            for k in 0..self.pts.len() {
-                self.pts[k][2] -= self.team.bias(&theta, self.ids[k], self.headings[k]);
-            }
-        }
+        let ids = &self.ids;
+        self.team.correct(&mut self.pts, &self.headings, |k| ids[k]);
         if let Some(g) = self.team_slope(Trimming::LeaveOneOut) {
             u = [u[0] + TEAM_ASCENT_M_S * g[0], u[1] + TEAM_ASCENT_M_S * g[1]];
         }
@@ -754,14 +751,8 @@ mod tests {
         for tick in 0..300u64 {
             let dx = 0.005 * tick as f64;
             let at = |k: usize| [formation[k][0] + dx, formation[k][1]];
-            // Sensor noise: uniform, ±0.01, from a hash of robot and tick (splitmix64's).
-            let noise = |k: usize| {
-                let mut h = (tick * 8 + k as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-                h = (h ^ (h >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-                h = (h ^ (h >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-                h ^= h >> 31;
-                0.02 * ((h >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
-            };
+            // Sensor noise: uniform, ±0.01, keyed by tick and robot.
+            let noise = |k: usize| 0.02 * (ipc_types::rng::uniform(0, 0, tick, k as u64, 0) - 0.5);
             let z = |k: usize| reading(k) + noise(k);
             let nbs: Vec<Neighbour> = (1..formation.len())
                 .map(|k| Neighbour {
