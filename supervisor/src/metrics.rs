@@ -189,6 +189,11 @@ impl Metrics {
         self.consensus_ok_now = all_agree;
     }
 
+    /// Truth frames seen so far.
+    pub fn ticks_seen(&self) -> u64 {
+        self.ticks_seen
+    }
+
     /// When the last stretch of consensus began, and whether it still holds.
     pub fn consensus_state(&self) -> (Option<f64>, bool) {
         (self.consensus_since, self.consensus_ok_now)

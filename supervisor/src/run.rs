@@ -337,6 +337,7 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
         failure: None,
         launched: Instant::now(),
         connected_at: None,
+        heard_world: Instant::now(),
         waiting: None,
         finished_event: false,
         final_truth: false,
@@ -361,8 +362,10 @@ pub fn run_with(scenario: &Scenario, opts: &RunOptions, extra: &RecordOptions) -
     let grace = if s.failure.is_some() {
         ports.send(CONTROL_STOP, 0, 0, 0);
         for k in &s.kids {
+            // A stopped process (a paused robot, a world stopped from outside) takes its
+            // SIGTERM, or the world its stop frame, only once it runs again.
+            k.signal(libc::SIGCONT);
             if k.role != Role::World {
-                k.signal(libc::SIGCONT);
                 k.signal(libc::SIGTERM);
             }
         }
@@ -568,6 +571,9 @@ struct Session<'a> {
     failure: Option<String>,
     launched: Instant,
     connected_at: Option<Instant>,
+    /// When the world was last heard from (a truth frame or an event): a world silent for
+    /// longer than [`Session::silence_limit`] is hung, and the run fails.
+    heard_world: Instant,
     /// The world's latest [`EVENT_WAITING`] round while the fleet connects: how many robots it
     /// still waited for, and those it named (robot, `WAITING_*`).
     waiting: Option<(u64, Vec<(u32, u64)>)>,
@@ -839,6 +845,10 @@ impl Session<'_> {
                 ));
                 return;
             }
+            if self.connected_at.is_some() && self.heard_world.elapsed() > self.silence_limit() {
+                self.failure = Some(self.hung_world());
+                return;
+            }
             // The world may not have been listening yet when a robot died (a robot that
             // crashes at start can beat the world to its ports): say it again until the world
             // has seen it. The world takes each report at most once.
@@ -857,6 +867,40 @@ impl Session<'_> {
                 return;
             }
         }
+    }
+
+    /// How long a connected world may go without a truth frame or an event before the run
+    /// counts as hung. In lockstep the longest silence nobody planned is one lockstep timeout
+    /// (a robot that does not answer a tick), so three of them, and never less than 5 s, so
+    /// that a loaded machine's scheduling is not taken for a hang.
+    fn silence_limit(&self) -> Duration {
+        Duration::from_secs_f64((3.0 * self.scenario.supervisor.lockstep_timeout_s).max(5.0))
+    }
+
+    /// The failure of a run whose world went silent.
+    fn hung_world(&self) -> String {
+        let held = match self.hold.map(|h| h.stage) {
+            Some(Stage::AwaitDead(i)) => format!(", holding the clock for robot {i}'s death"),
+            Some(Stage::AwaitRestarted(i)) => {
+                format!(", holding the clock for robot {i}'s restart")
+            }
+            None => String::new(),
+        };
+        let truth = if self.metrics.ticks_seen() == 0 {
+            "no truth frame at all".to_string()
+        } else {
+            format!("the last truth frame was of tick {}", self.last_tick)
+        };
+        let alive = if self.world_proc().is_some_and(|w| !w.exited()) {
+            "its process is still running"
+        } else {
+            "its process is gone"
+        };
+        format!(
+            "the world is hung: nothing from it for {:.1} s ({truth}{held}; {alive}); the limit \
+             is 3 × supervisor.lockstep_timeout_s, at least 5 s",
+            self.heard_world.elapsed().as_secs_f64()
+        )
     }
 
     /// Children that exited since the last look.
@@ -939,6 +983,7 @@ impl Session<'_> {
                 tracing::warn!("rejected a malformed world event");
                 continue;
             }
+            self.heard_world = Instant::now();
             self.on_event(&ev);
         }
     }
@@ -1375,6 +1420,7 @@ impl Session<'_> {
                 tracing::warn!("rejected a malformed truth frame");
                 continue;
             }
+            self.heard_world = Instant::now();
             self.metrics.observe(&h, robots);
             if let Some(t) = &mut self.tick_timing {
                 t.observe(h.tick, h.stamp_ns, h.deadline_misses);

@@ -1,4 +1,5 @@
-//! Deaths: a robot SIGKILLed mid-run is detected and the others go on; the supervisor
+//! Deaths: a robot SIGKILLed mid-run is detected and the others go on; a world that stops
+//! answering fails the run instead of hanging it; the supervisor
 //! SIGKILLed mid-run takes its fleet with it, and the next run removes what it left.
 
 use std::time::Duration;
@@ -163,4 +164,53 @@ fn a_supervisor_killed_mid_run_leaves_no_process_and_the_next_run_cleans_up() {
         "the next run left {:?}",
         shm_files(&next)
     );
+}
+
+#[test]
+fn a_world_that_stops_answering_fails_the_run_instead_of_hanging_it() {
+    // SIGSTOP from outside stands for any hang of the world (one run of about 7,000 once sat
+    // waiting for acknowledgements of truth frames the supervisor never received,
+    // docs/results.md): the supervisor must end the run, not wait for ever.
+    let id = run_id();
+    let out = out_dir(&id);
+    let mut args = run_args(&["paper-3", "--duration", "3600"], &id, &out);
+    args.extend_from_slice(&["--set", "supervisor.lockstep_timeout_s=1.0"]);
+    let mut fleet = spawn_fleet(&args);
+    Monitor::attach(&id, 3).wait_for_tick(300);
+    kill(world_process(&id).pid, libc::SIGSTOP);
+    // A deadline for a hang, not a speed test: the limit is 5 s of silence here.
+    let ended = eventually(Duration::from_secs(120), || {
+        fleet.try_wait().unwrap().is_some()
+    });
+    if !ended {
+        // Leave nothing behind for the other tests.
+        for p in processes_of_run(&id) {
+            kill(p.pid, libc::SIGKILL);
+        }
+        kill(fleet.id(), libc::SIGKILL);
+        panic!("the supervisor still waits for a stopped world");
+    }
+    assert_eq!(
+        fleet.wait().unwrap().code(),
+        Some(1),
+        "a hung world fails the run"
+    );
+    assert!(
+        eventually(Duration::from_secs(5), || processes_of_run(&id).is_empty()),
+        "left alive: {:?}",
+        processes_of_run(&id)
+    );
+    let s = summary(&out);
+    assert_eq!(s["completed"], false);
+    let failure = s["failure"].as_str().unwrap();
+    assert!(failure.contains("the world is hung"), "{failure}");
+    assert!(
+        failure.contains("its process is still running"),
+        "{failure}"
+    );
+    // The record holds every tick up to the hang.
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let rows = csv.lines().count() - 1;
+    assert_eq!(rows % 3, 0, "whole ticks of three robots: {rows} rows");
+    assert!(rows / 3 >= 300, "{rows} rows");
 }

@@ -82,6 +82,8 @@ struct Shell {
     wake: Listener<Ipc>,
     truth: Publisher<Ipc, [RobotTruth], TruthHeader>,
     truth_wake: Notifier<Ipc>,
+    /// A truth frame could not be sent (reported once).
+    truth_send_failed: bool,
     links: Publisher<Ipc, [RobotBits], LinksHeader>,
     events: Publisher<Ipc, WorldEvent, ()>,
     control: Subscriber<Ipc, Control, ()>,
@@ -231,6 +233,7 @@ impl Shell {
             wake,
             truth,
             truth_wake,
+            truth_send_failed: false,
             links,
             events,
             control,
@@ -739,7 +742,14 @@ impl Shell {
         header.world_rejected = self.rejected;
         header.flags = flags;
         *sample.user_header_mut() = header;
-        let _ = sample.send();
+        if let Err(e) = sample.send() {
+            // iceoryx2 0.10 tries a subscriber whose connection failed again only when the
+            // list of subscribers changes: say so once, for the supervisor's "hung" failure.
+            if !self.truth_send_failed {
+                self.truth_send_failed = true;
+                tracing::warn!("cannot send the truth frame of tick {}: {e:?}", header.tick);
+            }
+        }
         // In lockstep nobody waits on a single truth frame (holds and deaths are events, which
         // notify at once): waking the supervisor every few ticks instead of every tick saves a
         // context switch per tick; it drains all frames waiting when it wakes.
