@@ -1569,8 +1569,20 @@ impl Formation {
         self.spacing
     }
 
-    /// The slot of the robot at `own` round the estimate `x`, given the neighbours it hears.
-    pub fn slot(&mut self, own: [f64; 2], neighbours: &[Neighbour], x: [f64; 2]) -> [f64; 2] {
+    /// The slot of the robot at `own` round the estimate `x`, given the neighbours it hears
+    /// and the robots it senses without hearing them (`SenseFrame::sensed`, [x, y, θ]).
+    ///
+    /// The formation is of every robot the robot knows to be there: a ring robot hears two
+    /// neighbours, but round the estimate it senses the rest of its team, and a formation of
+    /// three would put them all on the same few slots (`ring-9`: robots jammed outside the
+    /// goal disc round an agreed estimate).
+    pub fn slot(
+        &mut self,
+        own: [f64; 2],
+        neighbours: &[Neighbour],
+        sensed: &[[f64; 3]],
+        x: [f64; 2],
+    ) -> [f64; 2] {
         self.pts.clear();
         self.dedup.clear();
         self.pts.push(own);
@@ -1582,6 +1594,12 @@ impl Formation {
                 && self.dedup.first(nb.id)
             {
                 self.pts.push(p);
+            }
+        }
+        // A sensed robot is one whose link is down, so it is none of the neighbours heard.
+        for s in sensed {
+            if s[0].is_finite() && s[1].is_finite() && self.pts.len() < self.pts.capacity() {
+                self.pts.push([s[0], s[1]]);
             }
         }
         let d2 = |p: &[f64; 2]| (p[0] - x[0]).powi(2) + (p[1] - x[1]).powi(2);
@@ -2075,7 +2093,7 @@ impl Controller for Gradient {
         });
         let (mode, u_nom) = match (in_view >= 3, shared, self.plane, rejoin) {
             (_, Some(x), _, _) => {
-                let slot = self.formation.slot(pos, neighbours, x);
+                let slot = self.formation.slot(pos, neighbours, sense.sensed, x);
                 // Straight at the slot, or, where an obstacle is in the way, at the next
                 // corner of the way round it, as fast as the whole way's length asks.
                 let leg = self.route.leg(pos, slot);
@@ -2504,23 +2522,33 @@ mod tests {
                 light: 0.0,
                 estimate: None,
             };
-            let mut slots = Vec::new();
-            for i in 0..n {
-                let others: Vec<Neighbour> = (0..n).filter(|&j| j != i).map(beacon).collect();
-                slots.push(Formation::new(spacing).slot(pos[i], &others, x));
-            }
-            let outer = formation_radius(n, spacing);
-            for (i, a) in slots.iter().enumerate() {
-                assert!(
-                    (a[0] - x[0]).hypot(a[1] - x[1]) <= outer + 1e-9,
-                    "n {n}: {a:?}"
-                );
-                for b in &slots[..i] {
-                    let d = (a[0] - b[0]).hypot(a[1] - b[1]);
+            // Every robot heard; or a ring: the two ring neighbours heard, the rest sensed
+            // (their links down, their poses from onboard sensing).
+            for ring in [false, true] {
+                let mut slots = Vec::new();
+                for i in 0..n {
+                    let heard =
+                        |j: usize| j != i && (!ring || (j + 1) % n == i || (i + 1) % n == j);
+                    let others: Vec<Neighbour> = (0..n).filter(|&j| heard(j)).map(beacon).collect();
+                    let sensed: Vec<[f64; 3]> = (0..n)
+                        .filter(|&j| j != i && !heard(j))
+                        .map(|j| [pos[j][0], pos[j][1], 0.0])
+                        .collect();
+                    slots.push(Formation::new(spacing).slot(pos[i], &others, &sensed, x));
+                }
+                let outer = formation_radius(n, spacing);
+                for (i, a) in slots.iter().enumerate() {
                     assert!(
-                        d >= spacing - 1e-9,
-                        "n {n}: slots {a:?} and {b:?} are {d} apart"
+                        (a[0] - x[0]).hypot(a[1] - x[1]) <= outer + 1e-9,
+                        "n {n}, ring {ring}: {a:?}"
                     );
+                    for b in &slots[..i] {
+                        let d = (a[0] - b[0]).hypot(a[1] - b[1]);
+                        assert!(
+                            d >= spacing - 1e-9,
+                            "n {n}, ring {ring}: slots {a:?} and {b:?} are {d} apart"
+                        );
+                    }
                 }
             }
         }

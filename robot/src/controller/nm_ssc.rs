@@ -477,7 +477,8 @@ impl Controller for NmSsc {
 
         // Where the robot is to settle: its slot of the team's formation round the shared
         // estimate.
-        let slot = shared_for_slot.map(|x| (x, self.formation.slot(pos, neighbours, x)));
+        let slot =
+            shared_for_slot.map(|x| (x, self.formation.slot(pos, neighbours, sense.sensed, x)));
 
         // The modified dither's shrink factor, from the gradient (in metres: the distance to
         // the peak it implies) beyond what the robot's slot implies — the team's estimate
