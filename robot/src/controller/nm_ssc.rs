@@ -484,17 +484,21 @@ impl Controller for NmSsc {
         // the peak it implies) beyond what the robot's slot implies — the team's estimate
         // standing in for the peak while the own fit has none; held while there is neither,
         // and latched at zero once the robot has settled until it is pushed well away.
+        // A settled robot that hears enough of its team to test the team's slope (4 + F
+        // readings) leaves a wrong estimate to that test; its own fit, from a robot that
+        // barely moves in its slot, does not unsettle it.
+        let team_checks = self.settled && self.pts.len() >= 4 + self.f;
         if let Some(at) = peak.map(|p| p.at).or(shared_for_slot) {
             // The Newton step of the model from here, |H⁻¹ ĝ|: the distance to its peak.
             let d = (at[0] - pos[0]).hypot(at[1] - pos[1]);
             let slot_d = slot.map_or(0.0, |(x, sl)| (sl[0] - x[0]).hypot(sl[1] - x[1]));
             let excess = d - slot_d;
-            if !self.settled || excess > UNSETTLE_M {
+            if !self.settled || (excess > UNSETTLE_M && !(peak.is_some() && team_checks)) {
                 self.sigma = shrink(excess.abs(), self.reach, SETTLE_DEAD_M);
                 self.settled = self.sigma == 0.0;
             }
         }
-        if self.settled && peak.is_none() {
+        if self.settled && peak.is_none() && !team_checks {
             // Settled on the team's estimate while the own model, not yet sure where, puts the
             // peak well beyond the slot even allowing for that doubt: dither again.
             if let Some(c) = self.fit.candidate() {
@@ -783,6 +787,67 @@ mod tests {
         assert!(
             mean[0].hypot(mean[1]) < 0.2 * TEAM_ASCENT_M_S,
             "the mean climb {mean:?}"
+        );
+    }
+
+    /// A robot settled at the centre of a team of seven round their agreed estimate, which its
+    /// own fit (from a robot that barely moves in its slot) puts 0.5 m east: with 4 + F
+    /// readings in hearing the team's slope test guards the estimate, so the own fit does not
+    /// unsettle the robot (`far-lamp-6`: a robot that left its slot at the end of the run).
+    /// Hearing only three neighbours, it dithers again, as before.
+    #[test]
+    fn a_settled_robot_that_hears_enough_of_its_team_is_not_unsettled_by_its_own_fit() {
+        let x = [0.3, -0.2];
+        let field = |p: [f64; 2]| 10.0 - (p[0] - x[0]).powi(2) - (p[1] - x[1]).powi(2);
+        let run = |heard: usize| {
+            let mut p = params(true);
+            p.robots = 7;
+            let mut c = NmSsc::new(&p);
+            let s = c.formation.spacing();
+            // The hexagon round the robot at the centre: the formation of seven.
+            let nbs = |tick: u64| -> Vec<Neighbour> {
+                (0..heard)
+                    .map(|k| {
+                        let a = k as f64 * std::f64::consts::PI / 3.0;
+                        let at = [x[0] + s * a.cos(), x[1] + s * a.sin()];
+                        Neighbour {
+                            tick,
+                            light: field(at),
+                            ..neighbour(k as u32 + 1, at, Some(x))
+                        }
+                    })
+                    .collect()
+            };
+            let step = |c: &mut NmSsc, tick: u64| {
+                c.step(
+                    &sense(tick, [x[0], x[1], 0.0], field(x), 0.0),
+                    &nbs(tick),
+                    &FixedClock(tick as f64 * 0.01),
+                )
+            };
+            for tick in 0..50 {
+                step(&mut c, tick);
+            }
+            let settled_before = c.settled;
+            // The own fit, now: a peak 0.5 m east of the team's estimate.
+            let wrong = |q: [f64; 2]| 10.0 - (q[0] - x[0] - 0.5).powi(2) - (q[1] - x[1]).powi(2);
+            c.fit.clear();
+            for i in 0..20 {
+                for j in 0..20 {
+                    let q = [x[0] - 0.1 + 0.01 * i as f64, x[1] - 0.1 + 0.01 * j as f64];
+                    c.fit.add(OWN, q, 0.0, wrong(q), 1.0);
+                }
+            }
+            let peak = c.fit.peak_of_any_shape().expect("the own fit has a peak");
+            assert!((peak.at[0] - x[0] - 0.5).abs() < 0.05, "{:?}", peak.at);
+            step(&mut c, 50);
+            (settled_before, c.settled, c.sigma)
+        };
+        assert_eq!(run(6), (true, true, 0.0), "six neighbours: stays settled");
+        let (_, settled, sigma) = run(3);
+        assert!(
+            !settled && sigma > 0.0,
+            "three neighbours: dithers again ({sigma})"
         );
     }
 
