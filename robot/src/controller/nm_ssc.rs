@@ -326,15 +326,22 @@ impl NmSsc {
         clamp_norm(u, self.v_max)
     }
 
+    /// Whether this tick's readings (`pts`) are enough for [`team_slope`](Self::team_slope):
+    /// 4 + F of them, so that F can be dropped and the plane still has a degree of freedom.
+    fn slope_testable(&self) -> bool {
+        self.pts.len() >= 4 + self.f
+    }
+
     /// The direction up the field where the team stands, from this tick's readings of the
     /// robot and its neighbours (`pts`): a least-squares plane through them after F readings
-    /// are dropped (the own one never) as `trimming` says; `None` unless there are at least
-    /// 4 + F readings and the slope differs from zero by [`SLOPE_Z`] standard errors.
+    /// are dropped (the own one never) as `trimming` says; `None` unless they are
+    /// [`slope_testable`](Self::slope_testable) and the slope differs from zero by
+    /// [`SLOPE_Z`] standard errors.
     fn team_slope(&mut self, trimming: Trimming) -> Option<[f64; 2]> {
-        let n = self.pts.len();
-        if n < 4 + self.f {
+        if !self.slope_testable() {
             return None;
         }
+        let n = self.pts.len();
         self.keep.iter_mut().for_each(|k| *k = true);
         match trimming {
             Trimming::Residuals => {
@@ -487,7 +494,7 @@ impl Controller for NmSsc {
         // A settled robot that hears enough of its team to test the team's slope (4 + F
         // readings) leaves a wrong estimate to that test; its own fit, from a robot that
         // barely moves in its slot, does not unsettle it.
-        let team_checks = self.settled && self.pts.len() >= 4 + self.f;
+        let team_checks = self.settled && self.slope_testable();
         if let Some(at) = peak.map(|p| p.at).or(shared_for_slot) {
             // The Newton step of the model from here, |H⁻¹ ĝ|: the distance to its peak.
             let d = (at[0] - pos[0]).hypot(at[1] - pos[1]);
