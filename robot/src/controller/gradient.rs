@@ -1746,8 +1746,84 @@ const LOCAL_NEIGHBOURS: usize = 3;
 /// forgets its readings as if the robot drove at full speed.
 pub const MISFIT_RATIO: f64 = 3.0;
 
-/// Own readings kept for pairing with the neighbours' readings of the same tick.
+/// Own readings kept for pairing with the neighbours' readings of the same tick, and for
+/// [`own_track`].
 const HISTORY: usize = 16;
+
+/// Standard errors by which the slope a corrected plane predicts along the robot's own track
+/// must miss the slope its own readings measure there before the correction is dropped
+/// ([`own_track`]).
+pub const TRACK_Z: f64 = 3.0;
+
+/// The slope of the field along a robot's own recent track, from its own readings alone.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Track {
+    /// The unit direction of the track.
+    pub dir: [f64; 2],
+    /// The least-squares slope of the readings against the distance along `dir`.
+    pub slope: f64,
+    /// Its standard error, from the scatter of the readings about that line.
+    pub se: f64,
+}
+
+impl Track {
+    /// Whether the plane `p` predicts a slope along the track more than [`TRACK_Z`] standard
+    /// errors from the measured one.
+    pub fn contradicts(&self, p: &Plane) -> bool {
+        self.miss(p).abs() > TRACK_Z * self.se
+    }
+
+    /// The slope `p` predicts along the track less the measured one.
+    pub fn miss(&self, p: &Plane) -> f64 {
+        p.gradient[0] * self.dir[0] + p.gradient[1] * self.dir[1] - self.slope
+    }
+}
+
+/// The slope along the robot's own track of `history` (entries [tick, x, y, reading,
+/// heading]): a line through the readings against the distance travelled along the line
+/// from the oldest position to the newest. A robot's own level is the same in all its
+/// readings, so this slope does not contain it, whatever the team's fit makes of the levels.
+/// `None` unless every entry is of the `history.len()` ticks up to `tick` and the track
+/// is at least [`MIN_SPREAD_M`] long.
+pub fn own_track(history: &[[f64; 5]], tick: u64) -> Option<Track> {
+    let n = history.len();
+    let oldest = tick.checked_sub(n as u64 - 1)? as f64;
+    let (mut first, mut last) = (None, None);
+    for h in history {
+        if !(h[0] >= oldest && h[0] <= tick as f64 && h[1..4].iter().all(|v| v.is_finite())) {
+            return None;
+        }
+        if h[0] == oldest {
+            first = Some(h);
+        }
+        if h[0] == tick as f64 {
+            last = Some(h);
+        }
+    }
+    let (a, b) = (first?, last?);
+    let (dx, dy) = (b[1] - a[1], b[2] - a[2]);
+    let len = dx.hypot(dy);
+    if !(len >= MIN_SPREAD_M) {
+        return None;
+    }
+    let dir = [dx / len, dy / len];
+    let s = |h: &[f64; 5]| (h[1] - a[1]) * dir[0] + (h[2] - a[2]) * dir[1];
+    let m = n as f64;
+    let (ms, mj) = history
+        .iter()
+        .fold((0.0, 0.0), |(u, v), h| (u + s(h) / m, v + h[3] / m));
+    let (sxx, sxy) = history.iter().fold((0.0, 0.0), |(u, v), h| {
+        let d = s(h) - ms;
+        (u + d * d, v + d * (h[3] - mj))
+    });
+    let slope = sxy / sxx;
+    let rss: f64 = history
+        .iter()
+        .map(|h| (h[3] - mj - slope * (s(h) - ms)).powi(2))
+        .sum();
+    let se = (rss / (m - 2.0) / sxx).sqrt();
+    (slope.is_finite() && se.is_finite()).then_some(Track { dir, slope, se })
+}
 
 /// Clamps the length of `u` to `limit`.
 pub fn clamp_norm(u: [f64; 2], limit: f64) -> [f64; 2] {
@@ -1983,6 +2059,20 @@ impl Controller for Gradient {
                 ids[k] as usize
             }
         });
+        // The correction is dropped for this tick where the robot's own track contradicts the
+        // plane through the corrected readings and agrees better with the plane through the raw
+        // ones: where the quadratic model cannot hold the field (at a wall, far off), the fit's
+        // levels take up field, and subtracting them invents a slope (`hook-lamp-6`,
+        // docs/results.md).
+        if let Some(track) = own_track(&self.history, sense.tick) {
+            let corrected = fit_plane(&self.corrected, &self.keep);
+            let raw = fit_plane(&self.pts, &self.keep);
+            if let (Some(c), Some(r)) = (corrected, raw) {
+                if track.contradicts(&c) && track.miss(&r).abs() < track.miss(&c).abs() {
+                    self.corrected.copy_from_slice(&self.pts);
+                }
+            }
+        }
         let alpha = (sense.dt_s / MISFIT_TAU_S).clamp(0.0, 1.0);
         if self.f > 0
             && self
@@ -2807,5 +2897,83 @@ mod tests {
         let (_, open) = run(Vec::new());
         assert!(open.iter().all(|m| *m != Mode::Ascend), "{open:?}");
         assert_eq!(open[first], Mode::Esc);
+    }
+}
+
+#[cfg(test)]
+mod track_tests {
+    use super::*;
+
+    /// A straight track of `HISTORY` ticks ending at `tick`, the readings `f(x, y)` plus `level`
+    /// and ±0.01 of noise, the ticks stored where the controller stores them.
+    fn history(tick: u64, f: impl Fn(f64, f64) -> f64, level: f64) -> [[f64; 5]; HISTORY] {
+        let mut h = [[f64::NAN; 5]; HISTORY];
+        for k in 0..HISTORY as u64 {
+            let t = tick - k;
+            let (x, y) = (0.3 - 0.02 * k as f64, -0.5 + 0.01 * k as f64);
+            let noise = if k % 2 == 0 { 0.01 } else { -0.01 };
+            h[(t % HISTORY as u64) as usize] = [t as f64, x, y, f(x, y) + level + noise, 0.3];
+        }
+        h
+    }
+
+    fn plane(g: [f64; 2]) -> Plane {
+        fit_plane(&grid_plane(|x, y| 1.0 + g[0] * x + g[1] * y), &[true; 4]).unwrap()
+    }
+
+    fn grid_plane(f: impl Fn(f64, f64) -> f64) -> Vec<[f64; 3]> {
+        [(0.0, 0.0), (1.0, 0.2), (0.1, 1.0), (0.8, 0.9)]
+            .iter()
+            .map(|&(x, y)| [x, y, f(x, y)])
+            .collect()
+    }
+
+    #[test]
+    fn the_own_track_measures_the_field_along_it_without_the_robots_level() {
+        let field = |x: f64, y: f64| 0.8 * x - 0.4 * y;
+        let flat = own_track(&history(40, field, 0.0), 40).unwrap();
+        let lifted = own_track(&history(40, field, 5.0), 40).unwrap();
+        // The track runs from (0.0, -0.35) to (0.3, -0.5), direction (2, -1) / √5.
+        let (dx, dy) = (2.0 / 5f64.sqrt(), -1.0 / 5f64.sqrt());
+        assert!((flat.dir[0] - dx).abs() < 1e-9 && (flat.dir[1] - dy).abs() < 1e-9);
+        let along = 0.8 * dx - 0.4 * dy;
+        assert!(
+            (flat.slope - along).abs() < 3.0 * flat.se,
+            "{flat:?} against {along}"
+        );
+        assert!(
+            (lifted.slope - flat.slope).abs() < 1e-9,
+            "the level is in the slope"
+        );
+        assert!(flat.se > 0.0 && flat.se < 0.2, "{flat:?}");
+        assert!(!flat.contradicts(&plane([0.8, -0.4])));
+        assert!(flat.contradicts(&plane([-0.8, 0.4])));
+        assert!(flat.miss(&plane([0.0, 0.0])).abs() < flat.miss(&plane([-0.8, 0.4])).abs());
+    }
+
+    #[test]
+    fn the_own_track_needs_a_whole_recent_history_and_a_track_to_speak_of() {
+        let field = |x: f64, _: f64| x;
+        let mut h = history(40, field, 0.0);
+        assert!(own_track(&h, 41).is_none(), "the newest tick is missing");
+        h[3][3] = f64::NAN;
+        assert!(own_track(&h, 40).is_none(), "a reading is missing");
+        let mut still = [[0.0; 5]; HISTORY];
+        for (k, e) in still.iter_mut().enumerate() {
+            *e = [k as f64, 1.0, 1.0 + 0.001 * k as f64, 2.0, 0.0];
+        }
+        assert!(
+            own_track(&still, HISTORY as u64 - 1).is_none(),
+            "1.5 cm of track"
+        );
+        still[HISTORY - 1][2] = 1.05;
+        assert!(
+            own_track(&still, HISTORY as u64 - 1).is_some(),
+            "5 cm of track"
+        );
+        assert!(
+            own_track(&still, 3).is_none(),
+            "before the history is whole"
+        );
     }
 }
