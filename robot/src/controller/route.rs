@@ -273,12 +273,19 @@ impl Route {
                 self.to_goal[k] - dist(self.nodes[k], self.nodes[pick]) - self.to_goal[pick];
             // The kept node stays reachable while its line keeps HOLD_M less than the margin.
             let c = cost_keeping(self, k, self.free - HOLD_M);
-            let keep = if through.abs() > 1e-9 {
-                c <= length + SWITCH_M
-            } else {
-                // The same way, past the kept corner: skip it only with room to spare.
-                c.is_finite() && !self.segment_keeps(from, self.nodes[pick], self.free + ADVANCE_M)
-            };
+            // Within the band by which corners lie beyond the margin, the robot is as good as
+            // at its corner, and the best way on is taken. Robots crowding a corner keep each
+            // other further from it than REACHED_M, and the rules below held them there for
+            // the run (`far-disc-9`, `maze-lamp-6`, docs/results.md).
+            let at_corner = dist(from, self.nodes[k]) <= ROUTE_EXTRA_M;
+            let keep = !at_corner
+                && if through.abs() > 1e-9 {
+                    c <= length + SWITCH_M
+                } else {
+                    // The same way, past the kept corner: skip it only with room to spare.
+                    c.is_finite()
+                        && !self.segment_keeps(from, self.nodes[pick], self.free + ADVANCE_M)
+                };
             if keep {
                 (pick, length) = (k, c);
             }
@@ -491,6 +498,38 @@ mod tests {
         assert!((leg.to[0] + 1.3).abs() < 1e-12, "{leg:?}");
     }
 
+    /// `far-disc-9`: two discs side by side, a robot coming from the south-west (-0.45, -0.05) heads for the
+    /// west corner of the first. Kept from that corner by another robot standing on it, it takes
+    /// the shorter way on once within ROUTE_EXTRA_M of it, not before.
+    #[test]
+    fn a_robot_kept_off_its_corner_takes_the_shorter_way_on_once_it_is_near_it() {
+        let discs = [
+            Obstacle::Circle {
+                center: [0.2, 0.3],
+                radius_m: 0.35,
+            },
+            Obstacle::Circle {
+                center: [0.9, -0.1],
+                radius_m: 0.35,
+            },
+        ];
+        let goal = [1.64, 1.12];
+        let mut r = Route::new(&discs, 0.085, ROUTE_EXTRA_M);
+        let first = r.leg([-0.45, -0.05], goal);
+        assert!(
+            first.round && (first.to[0] + 0.433).abs() < 0.01 && (first.to[1] - 0.3).abs() < 0.01,
+            "the west corner: {first:?}"
+        );
+        // 0.2 m from the corner a shorter way round the north is within SWITCH_M: kept.
+        let mut off = r.clone();
+        let held = off.leg([-0.29, 0.44], goal);
+        assert_eq!(held.to, first.to, "{held:?}");
+        // 7.5 cm from it (another robot stands on it): the shorter way on.
+        let near = r.leg([-0.36, 0.33], goal);
+        assert!(near.round && near.to[1] > 0.6, "{near:?}");
+        assert!(near.length < held.length, "{near:?} {held:?}");
+    }
+
     #[test]
     fn a_hooked_wall_is_gone_round_its_open_end_and_the_first_corner_is_kept_near_a_tie() {
         // A short hook at the east end lengthens the east way; a long one closes it.
@@ -616,14 +655,17 @@ mod tests {
         let out = margin + ROUTE_EXTRA_M;
         let far_corner = [1.0 + out, 0.6 + out];
         // Points just off the north wall's west end whose line to the far corner keeps the
-        // margin by `extra` (searched along a vertical line at x = -0.6).
+        // margin by `extra` (searched along a vertical line at x = x0): at -0.55, more than
+        // ROUTE_EXTRA_M from the near corner.
         let clear = |p: [f64; 2]| segment_distance(&w, p, far_corner);
-        let at = |extra: f64| {
+        let at_x = |x0: f64, extra: f64| {
             (0..4000)
-                .map(|k| [-0.6, 0.5 + k as f64 * 0.0001])
+                .map(|k| [x0, 0.5 + k as f64 * 0.0001])
                 .find(|&p| clear(p) > margin + extra)
                 .expect("a point that clears")
         };
+        let at = |extra: f64| at_x(-0.55, extra);
+        assert!(dist(at(0.0), near_corner) > ROUTE_EXTRA_M);
         let (above, below) = (at(0.003), at(-0.003));
         // Position noise of a few millimetres either side of the margin, tick after tick:
         // the robot keeps heading for the near corner.
@@ -646,5 +688,17 @@ mod tests {
         assert_eq!(route.leg(at(-HOLD_M - 0.005), goal).to, near_corner);
         // A robot new to the way (heading for nothing yet) takes the way the margin allows.
         assert_eq!(fresh().leg(above, goal).to, far_corner);
+        // Within ROUTE_EXTRA_M of the near corner (kept off it by another robot, say), the
+        // robot is as good as there: it heads on wherever the line keeps the margin, and
+        // position noise does not turn it back.
+        let mut route = fresh();
+        assert_eq!(route.leg([-0.8, 0.3], goal).to, near_corner);
+        let (above, below) = (at_x(-0.6, 0.003), at_x(-0.6, -0.003));
+        assert!(dist(above, near_corner) < ROUTE_EXTRA_M);
+        for _ in 0..10 {
+            for p in [above, below] {
+                assert_eq!(route.leg(p, goal).to, far_corner, "{p:?}");
+            }
+        }
     }
 }
