@@ -50,6 +50,14 @@ pub const ROUTE_EXTRA_M: f64 = 0.15;
 /// A robot this close (metres) to a node is there.
 pub const REACHED_M: f64 = 0.05;
 
+/// Queries (a controller asks once a tick) after which a robot within [`ROUTE_EXTRA_M`] of the
+/// corner it heads for, and no [`PROGRESS_M`] nearer to it, is as good as there: robots
+/// crowding a corner keep each other further from it than [`REACHED_M`].
+pub const STALLED_QUERIES: u32 = 50;
+
+/// How much nearer (metres) to its corner a robot must get to count as getting there.
+pub const PROGRESS_M: f64 = 0.01;
+
 /// The grown map and its visibility graph.
 #[derive(Debug, Clone)]
 pub struct Route {
@@ -65,6 +73,10 @@ pub struct Route {
     done: Vec<bool>,
     /// The node the robot heads for, once it has chosen one.
     heading_for: Option<usize>,
+    /// The nearest the robot has come to that node, and the queries since it came
+    /// [`PROGRESS_M`] nearer.
+    nearest: f64,
+    stalled: u32,
 }
 
 /// Where to head for: the point, and the length of the way to the goal through it.
@@ -138,6 +150,8 @@ impl Route {
             to_goal: Vec::new(),
             done: Vec::new(),
             heading_for: None,
+            nearest: f64::INFINITY,
+            stalled: 0,
         };
         // A node inside another grown obstacle (where two touch) is no way round.
         nodes.retain(|&p| route.clear_of_all(p, margin));
@@ -205,7 +219,7 @@ impl Route {
             self.free
         };
         if self.nodes.is_empty() || self.segment_keeps(from, goal, free) {
-            self.heading_for = None;
+            self.head_for(None, f64::INFINITY);
             return straight;
         }
         // Dijkstra from the goal over the nodes (a dense graph of a few dozen).
@@ -263,7 +277,7 @@ impl Route {
             }
         }
         let Some((mut pick, mut length)) = best else {
-            self.heading_for = None;
+            self.head_for(None, f64::INFINITY);
             return straight;
         };
         if let Some(k) = self.heading_for.filter(|&k| k != pick) {
@@ -273,11 +287,13 @@ impl Route {
                 self.to_goal[k] - dist(self.nodes[k], self.nodes[pick]) - self.to_goal[pick];
             // The kept node stays reachable while its line keeps HOLD_M less than the margin.
             let c = cost_keeping(self, k, self.free - HOLD_M);
-            // Within the band by which corners lie beyond the margin, the robot is as good as
-            // at its corner, and the best way on is taken. Robots crowding a corner keep each
-            // other further from it than REACHED_M, and the rules below held them there for
-            // the run (`far-disc-9`, `maze-lamp-6`, docs/results.md).
-            let at_corner = dist(from, self.nodes[k]) <= ROUTE_EXTRA_M;
+            // Within the band by which corners lie beyond the margin, a robot that gets no
+            // nearer to its corner is as good as there, and the best way on is taken. Robots
+            // crowding a corner keep each other further from it than REACHED_M, and the rules
+            // below held them there for the run (`far-disc-9`, `maze-lamp-6`,
+            // docs/results.md).
+            let at_corner =
+                dist(from, self.nodes[k]) <= ROUTE_EXTRA_M && self.stalled >= STALLED_QUERIES;
             let keep = !at_corner
                 && if through.abs() > 1e-9 {
                     c <= length + SWITCH_M
@@ -290,12 +306,24 @@ impl Route {
                 (pick, length) = (k, c);
             }
         }
-        self.heading_for = Some(pick);
+        self.head_for(Some(pick), dist(from, self.nodes[pick]));
         Leg {
             to: self.nodes[pick],
             length,
             round: true,
         }
+    }
+
+    /// Heads for `node`, now `d` from it: the count of stalled queries starts again with a
+    /// new node, and again whenever the robot gets [`PROGRESS_M`] nearer.
+    fn head_for(&mut self, node: Option<usize>, d: f64) {
+        if node != self.heading_for || d < self.nearest - PROGRESS_M {
+            self.nearest = d;
+            self.stalled = 0;
+        } else {
+            self.stalled = self.stalled.saturating_add(1);
+        }
+        self.heading_for = node;
     }
 
     /// How far `p` is from the nearest obstacle's surface (metres; negative inside one,
@@ -498,9 +526,10 @@ mod tests {
         assert!((leg.to[0] + 1.3).abs() < 1e-12, "{leg:?}");
     }
 
-    /// `far-disc-9`: two discs side by side, a robot coming from the south-west (-0.45, -0.05) heads for the
-    /// west corner of the first. Kept from that corner by another robot standing on it, it takes
-    /// the shorter way on once within ROUTE_EXTRA_M of it, not before.
+    /// `far-disc-9`: two discs side by side, a robot coming from the south-west (-0.45, -0.05)
+    /// heads for the west corner of the first. Kept from that corner by another robot standing
+    /// on it, it takes the shorter way on once within ROUTE_EXTRA_M of it and stalled there,
+    /// not before.
     #[test]
     fn a_robot_kept_off_its_corner_takes_the_shorter_way_on_once_it_is_near_it() {
         let discs = [
@@ -524,8 +553,13 @@ mod tests {
         let mut off = r.clone();
         let held = off.leg([-0.29, 0.44], goal);
         assert_eq!(held.to, first.to, "{held:?}");
-        // 7.5 cm from it (another robot stands on it): the shorter way on.
-        let near = r.leg([-0.36, 0.33], goal);
+        // 7.5 cm from it (another robot stands on it): kept while the robot gets there, and
+        // after STALLED_QUERIES queries without getting nearer, the shorter way on.
+        let at = [-0.36, 0.33];
+        for q in 0..=STALLED_QUERIES {
+            assert_eq!(r.leg(at, goal).to, first.to, "query {q}");
+        }
+        let near = r.leg(at, goal);
         assert!(near.round && near.to[1] > 0.6, "{near:?}");
         assert!(near.length < held.length, "{near:?} {held:?}");
     }
@@ -688,13 +722,17 @@ mod tests {
         assert_eq!(route.leg(at(-HOLD_M - 0.005), goal).to, near_corner);
         // A robot new to the way (heading for nothing yet) takes the way the margin allows.
         assert_eq!(fresh().leg(above, goal).to, far_corner);
-        // Within ROUTE_EXTRA_M of the near corner (kept off it by another robot, say), the
-        // robot is as good as there: it heads on wherever the line keeps the margin, and
-        // position noise does not turn it back.
+        // Within ROUTE_EXTRA_M of the near corner and no nearer to it for STALLED_QUERIES
+        // queries (kept off it by another robot, say), the robot is as good as there: it heads
+        // on wherever the line keeps the margin, and position noise does not turn it back.
         let mut route = fresh();
         assert_eq!(route.leg([-0.8, 0.3], goal).to, near_corner);
         let (above, below) = (at_x(-0.6, 0.003), at_x(-0.6, -0.003));
         assert!(dist(above, near_corner) < ROUTE_EXTRA_M);
+        for q in 0..=STALLED_QUERIES {
+            let p = if q % 2 == 0 { above } else { below };
+            assert_eq!(route.leg(p, goal).to, near_corner, "query {q}");
+        }
         for _ in 0..10 {
             for p in [above, below] {
                 assert_eq!(route.leg(p, goal).to, far_corner, "{p:?}");
