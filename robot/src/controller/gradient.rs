@@ -1088,18 +1088,25 @@ impl QuadFit {
     /// `headings[k]`) what the fit says it holds besides the field ([`bias`](Self::bias)): its
     /// robot's level and the heading term. Only once the fit is settled, its chosen model
     /// having [`MIN_FIT_DOF`] degrees of freedom or more, so that what it says of each level is
-    /// more than the prior; before, the readings are left as they are.
-    pub fn correct(&self, pts: &mut [[f64; 3]], headings: &[f64], slot: impl Fn(usize) -> usize) {
+    /// more than the prior; before, the readings are left as they are. Whether it corrected
+    /// them.
+    pub fn correct(
+        &self,
+        pts: &mut [[f64; 3]],
+        headings: &[f64],
+        slot: impl Fn(usize) -> usize,
+    ) -> bool {
         let Some(theta) = self
             .fitted()
             .filter(|f| f.chosen.dof >= MIN_FIT_DOF)
             .map(|f| f.chosen.theta)
         else {
-            return;
+            return false;
         };
         for (k, p) in pts.iter_mut().enumerate() {
             p[2] -= self.bias(&theta, slot(k), headings[k]);
         }
+        true
     }
 
     /// What the fit `theta` ([`solution`](Self::solution)) says a reading of the robot in
@@ -2052,7 +2059,7 @@ impl Controller for Gradient {
         self.corrected.clear();
         self.corrected.extend_from_slice(&self.pts);
         let ids = &self.ids;
-        self.fit.correct(&mut self.corrected, &self.headings, |k| {
+        let corrected = self.fit.correct(&mut self.corrected, &self.headings, |k| {
             if k == 0 {
                 OWN
             } else {
@@ -2063,8 +2070,11 @@ impl Controller for Gradient {
         // plane through the corrected readings and agrees better with the plane through the raw
         // ones: where the quadratic model cannot hold the field (at a wall, far off), the fit's
         // levels take up field, and subtracting them invents a slope (`hook-lamp-6`,
-        // docs/results.md).
-        if let Some(track) = own_track(&self.history, sense.tick) {
+        // docs/results.md). Uncorrected readings have nothing to drop.
+        let track = corrected
+            .then(|| own_track(&self.history, sense.tick))
+            .flatten();
+        if let Some(track) = track {
             let corrected = fit_plane(&self.corrected, &self.keep);
             let raw = fit_plane(&self.pts, &self.keep);
             if let (Some(c), Some(r)) = (corrected, raw) {
