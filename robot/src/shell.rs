@@ -46,6 +46,11 @@ const PROBE_EVERY: Duration = Duration::from_millis(2);
 /// two-host paper-7 in CI, the test suite on two cores, differed from the one-host run from
 /// tick 1 on), and below the supervisor's connect timeout for a run over hosts (over 90 s).
 const SETUP_PROBE_WAIT: Duration = Duration::from_secs(30);
+/// Before it says ready, how long a robot that has no cross-host probes to wait for retries a
+/// subscription to a candidate that failed (iceoryx2 gives up opening a service another process
+/// is still creating after its `creation_timeout`, 500 ms, which a loaded machine can exceed).
+/// Below the supervisor's connect timeout for one host (30 s + 0.5 s per robot).
+const SETUP_SUBSCRIBE_WAIT: Duration = Duration::from_secs(10);
 /// Before tick 0, how often a robot that said ready says it again (the world takes the first).
 const READY_AGAIN_EVERY: Duration = Duration::from_millis(100);
 /// Ticks between latency reports to the supervisor.
@@ -74,7 +79,7 @@ struct Link {
     /// The tick of the newest beacon received from the neighbour.
     newest: Option<u64>,
     /// A setup probe of the neighbour reached this subscription before tick 0: its beacons
-    /// from tick 0 on reach it too (see [`Shell::probe_step`]).
+    /// from tick 0 on reach it too (see [`Shell::setup_step`]).
     live: bool,
 }
 
@@ -125,8 +130,13 @@ struct Shell {
     /// publishes setup probes ([`Shell::probing`]); until `ready_at` it waits for its
     /// cross-host neighbours' before it says ready.
     probes: bool,
-    /// When the robot says ready even if a probe is missing (a neighbour that never started).
+    /// Until it says ready: when it says ready even if a probe or a subscription is missing
+    /// (a neighbour that never started, a service that cannot be opened).
     ready_at: Option<Instant>,
+    /// The candidates of the setup frame: the robot says ready once it is subscribed to each.
+    setup_near: RobotBits,
+    /// The tick its ready names (the setup frame's: 0, or the running clock's for a restart).
+    ready_tick: u64,
     last_probe: Option<Instant>,
 }
 
@@ -169,7 +179,7 @@ pub fn run_with(args: &Args, hooks: &mut dyn Hooks) -> Result<()> {
             &shell.sense_wake,
             spin,
             || shell.sense_sub.has_samples().unwrap_or(false),
-            if shell.probing() {
+            if shell.probing() || shell.ready_at.is_some() {
                 PROBE_EVERY
             } else {
                 Duration::from_millis(100)
@@ -179,7 +189,7 @@ pub fn run_with(args: &Args, hooks: &mut dyn Hooks) -> Result<()> {
             break;
         }
         let flow = shell.handle_frames(hooks)?;
-        shell.probe_step();
+        shell.setup_step();
         match flow {
             Flow::Stop => break,
             Flow::Handled => last_frame = Instant::now(),
@@ -336,6 +346,8 @@ impl Shell {
             ),
             probes: false,
             ready_at: None,
+            setup_near: bits::EMPTY,
+            ready_tick: 0,
             last_probe: None,
         })
     }
@@ -358,21 +370,29 @@ impl Shell {
             }
             if frame.flags & SENSE_SETUP != 0 {
                 self.refresh_subscriptions(&frame.near, frame.tick);
-                self.subscribe_new(&frame.near, frame.tick);
-                self.set_up = true;
-                if self.mode == Mode::Lockstep
-                    && self.any_cross
-                    && self.incarnation == 0
-                    && self.last_tick.is_none()
-                {
-                    // Ready once the probes have crossed (`probe_step`). A restarted robot
-                    // joins a running clock and is ready at once, as on one host.
-                    self.probes = true;
-                    self.ready_at = Some(Instant::now() + SETUP_PROBE_WAIT);
-                    self.probe_step();
-                } else {
+                self.subscribe_new(&frame.near, frame.tick, true);
+                self.setup_near = frame.near;
+                self.ready_tick = frame.tick;
+                if !self.set_up {
+                    self.set_up = true;
+                    // Ready once subscribed to every candidate and, across hosts, once the
+                    // probes have crossed (`setup_step`). A restarted robot joins a running
+                    // clock and waits for no probe, as on one host.
+                    self.probes = self.mode == Mode::Lockstep
+                        && self.any_cross
+                        && self.incarnation == 0
+                        && self.last_tick.is_none();
+                    let wait = if self.probes {
+                        SETUP_PROBE_WAIT
+                    } else {
+                        SETUP_SUBSCRIBE_WAIT
+                    };
+                    self.ready_at = Some(Instant::now() + wait);
+                } else if self.ready_at.is_none() {
+                    // Said ready already, and the world asked again: say it again.
                     self.send_cmd(frame.tick, 0.0, 0.0, None, CMD_READY);
                 }
+                self.setup_step();
                 flow = Flow::Handled;
                 continue;
             }
@@ -479,7 +499,7 @@ impl Shell {
         // New subscriptions after the command, off the lockstep's critical path (opening a
         // port writes files). A new candidate cannot be heard before tick k + 4 (the near
         // margin, `world::links`), and this subscriber exists before tick k + 2 starts.
-        self.subscribe_new(&frame.near, k);
+        self.subscribe_new(&frame.near, k, true);
         if k.is_multiple_of(STATS_EVERY) {
             self.publish_stats();
         }
@@ -520,7 +540,7 @@ impl Shell {
     }
 
     /// Subscribes to the candidates it has no subscription to yet.
-    fn subscribe_new(&mut self, near: &RobotBits, tick: u64) {
+    fn subscribe_new(&mut self, near: &RobotBits, tick: u64, warn: bool) {
         for j in bits::iter(near) {
             if j == self.me as usize || j >= self.robots || self.links[j].is_some() {
                 continue;
@@ -530,7 +550,10 @@ impl Shell {
                     self.links[j] = Some(link);
                     bits::set(&mut self.subscribed, j, true);
                 }
-                Err(e) => tracing::warn!("robot {}: cannot subscribe to robot {j}: {e:#}", self.me),
+                Err(e) if warn => {
+                    tracing::warn!("robot {}: cannot subscribe to robot {j}: {e:#}", self.me)
+                }
+                Err(_) => {}
             }
         }
     }
@@ -593,50 +616,83 @@ impl Shell {
         self.probes && self.last_tick.is_none()
     }
 
-    /// Lockstep across hosts, from the setup frame until tick 0. A subscription to a robot on
-    /// another host is made at setup, but the tunnels relay its service on their own time, so
-    /// beacons of the first ticks could miss it, or arrive after the command that lets the
-    /// world go on, and the first ticks would depend on timing. So every robot publishes a
-    /// probe every [`PROBE_EVERY`] until tick 0, and says ready only once a probe of each
-    /// cross-host neighbour it subscribed to has reached it (then those links are `live`, and
-    /// [`Shell::await_cross_host_beacons`] waits for their beacons from tick 1 on), or after
-    /// [`SETUP_PROBE_WAIT`] (a neighbour that never started: its link waits from
-    /// `since_tick + 3`, and the links it gave up on are counted in `cross_unprobed`).
-    fn probe_step(&mut self) {
-        if !self.probing() {
+    /// From the setup frame until the robot says ready (and, across hosts, until tick 0).
+    ///
+    /// A robot says ready only once it is subscribed to every candidate of its setup frame:
+    /// a candidate it could not subscribe to (iceoryx2 gave up opening a service another
+    /// process was still creating) would be missing from its first ticks, and a lockstep run
+    /// would depend on timing. So a failed subscription is tried again every [`PROBE_EVERY`].
+    ///
+    /// Lockstep across hosts, first start: a subscription to a robot on another host is made
+    /// at setup, but the tunnels relay its service on their own time, so beacons of the first
+    /// ticks could miss it, or arrive after the command that lets the world go on, and the
+    /// first ticks would depend on timing. So every robot publishes a probe every
+    /// [`PROBE_EVERY`] until tick 0, and says ready only once a probe of each cross-host
+    /// neighbour it subscribed to has reached it (then those links are `live`, and
+    /// [`Shell::await_cross_host_beacons`] waits for their beacons from tick 1 on).
+    ///
+    /// Either wait ends at `ready_at` ([`SETUP_PROBE_WAIT`] across hosts, else
+    /// [`SETUP_SUBSCRIBE_WAIT`]): a neighbour that never started. Its link, made later, waits
+    /// from `since_tick + 3`; the cross-host links it gave up on (no probe, or no subscription)
+    /// are counted in `cross_unprobed`, and the log names what was missing.
+    fn setup_step(&mut self) {
+        if self.probing() {
+            if self.last_probe.is_none_or(|t| t.elapsed() >= PROBE_EVERY) {
+                if let Ok(sample) = self.beacon_pub.loan_uninit() {
+                    let _ = sample
+                        .write_payload(Beacon {
+                            flags: BEACON_SETUP,
+                            stamp_ns: monotonic_ns(),
+                            ..Beacon::zeroed(self.me)
+                        })
+                        .send();
+                }
+                self.last_probe = Some(Instant::now());
+            }
+            self.drain_beacons();
+        }
+        let Some(at) = self.ready_at else {
+            return;
+        };
+        let near = self.setup_near;
+        self.subscribe_new(&near, self.ready_tick, false);
+        let (me, robots) = (self.me as usize, self.robots);
+        let (mut unsubscribed, mut unsubscribed_cross) = (0, 0);
+        for j in bits::iter(&near).filter(|&j| j != me && j < robots) {
+            if self.links[j].is_none() {
+                unsubscribed += 1;
+                unsubscribed_cross += usize::from(self.cross[j]);
+            }
+        }
+        let unprobed = if self.probes {
+            (0..self.links.len())
+                .filter(|&j| self.cross[j] && self.links[j].as_ref().is_some_and(|l| !l.live))
+                .count()
+        } else {
+            0
+        };
+        if unsubscribed + unprobed > 0 && Instant::now() < at {
             return;
         }
-        if self.last_probe.is_none_or(|t| t.elapsed() >= PROBE_EVERY) {
-            if let Ok(sample) = self.beacon_pub.loan_uninit() {
-                let _ = sample
-                    .write_payload(Beacon {
-                        flags: BEACON_SETUP,
-                        stamp_ns: monotonic_ns(),
-                        ..Beacon::zeroed(self.me)
-                    })
-                    .send();
-            }
-            self.last_probe = Some(Instant::now());
+        if unsubscribed > 0 {
+            tracing::warn!(
+                "robot {}: ready without a subscription to {unsubscribed} of its candidates \
+                 (iceoryx2 could not open their beacon services); its first ticks may differ \
+                 from another run of the same seed",
+                self.me
+            );
         }
-        self.drain_beacons();
-        if let Some(at) = self.ready_at {
-            let unprobed = (0..self.links.len())
-                .filter(|&j| self.cross[j] && self.links[j].as_ref().is_some_and(|l| !l.live))
-                .count();
-            if unprobed == 0 || Instant::now() >= at {
-                if unprobed > 0 {
-                    tracing::warn!(
-                        "robot {}: ready without the setup probes of {unprobed} cross-host \
-                         neighbours after {SETUP_PROBE_WAIT:?}; its first ticks may differ \
-                         from the one-host run",
-                        self.me
-                    );
-                    self.stats.cross_unprobed += unprobed as u64;
-                }
-                self.ready_at = None;
-                self.send_cmd(0, 0.0, 0.0, None, CMD_READY);
-            }
+        if unprobed > 0 {
+            tracing::warn!(
+                "robot {}: ready without the setup probes of {unprobed} cross-host \
+                 neighbours after {SETUP_PROBE_WAIT:?}; its first ticks may differ \
+                 from the one-host run",
+                self.me
+            );
         }
+        self.stats.cross_unprobed += (unprobed + unsubscribed_cross) as u64;
+        self.ready_at = None;
+        self.send_cmd(self.ready_tick, 0.0, 0.0, None, CMD_READY);
     }
 
     /// The echo the next beacon carries: the next cross-host neighbour (round robin) with a

@@ -51,6 +51,24 @@ fn spawn_logged(program: &Path, args: &[&str], tag: &str) -> Child {
         .expect("starts")
 }
 
+/// The warnings a split run's supervisor and agent logged (theirs and their children's), for
+/// a failure message: what went wrong is in them, and the logs are gone with the next run.
+fn warnings(run: &str) -> String {
+    let dir = std::env::temp_dir().join("fleet-tests");
+    ["fleet", "agent"]
+        .iter()
+        .flat_map(|who| {
+            let text =
+                std::fs::read_to_string(dir.join(format!("{run}-{who}.log"))).unwrap_or_default();
+            text.lines()
+                .filter(|l| l.contains("WARN") || l.contains("ERROR"))
+                .map(|l| format!("{who}: {l}"))
+                .collect::<Vec<_>>()
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 /// Waits for `child` (generously); kills it if it hangs, and fails.
 fn wait_for(child: &mut Child, limit: Duration, what: &str) -> std::process::ExitStatus {
     let end = Instant::now() + limit;
@@ -265,8 +283,10 @@ fn paper_7_split_over_two_hosts_in_lockstep_matches_the_one_host_run_byte_for_by
     assert!(a.len() > 1000);
     assert!(
         a == b,
-        "trajectory.csv differs between one host and two, first at line {}",
-        support::first_difference(&lines(&a), &lines(&b)).map_or(0, |i| i + 1)
+        "trajectory.csv differs between one host and two, first at line {}; the split run's \
+         warnings:\n{}",
+        support::first_difference(&lines(&a), &lines(&b)).map_or(0, |i| i + 1),
+        warnings(&run)
     );
 
     // The cross-host latency (half round trip) beside the same-host one.
