@@ -74,6 +74,10 @@ pub const UNSETTLE_M: f64 = 0.15;
 /// estimate.
 pub const SLOPE_Z: f64 = 3.0;
 
+/// The largest angle, radians, between the slope of one plane of [`NmSsc::team_slope_of_few`]
+/// and the mean of their directions.
+pub const FEW_SLOPES_AGREE_RAD: f64 = std::f64::consts::FRAC_PI_4;
+
 /// How fast, m/s, a settled robot moves its share of the estimate up the team's slope.
 pub const SLOPE_SPEED_M_S: f64 = 0.1;
 
@@ -326,6 +330,76 @@ impl NmSsc {
         clamp_norm(u, self.v_max)
     }
 
+    /// The settled team's slope from 3 + F readings, one too few for
+    /// [`team_slope`](Self::team_slope) (a wall that cuts a team's links can leave it there
+    /// for good, `maze-lamp-6`, docs/results.md). Every plane through the own reading and two
+    /// of the neighbours' — F of them left out, every way round — must slope beyond doubt, and
+    /// all within [`FEW_SLOPES_AGREE_RAD`] of their mean direction, which is then the answer.
+    /// One of those planes holds no liar, so F liars can stop the estimate but not move it.
+    /// An exact plane has no residuals to judge it by: the standard error of its slope is the
+    /// readings' tick-to-tick noise (the own `noise`) over the narrowest spread of its three
+    /// positions, so three robots nearly in a line prove nothing across it. `None` unless
+    /// there are exactly 3 + F readings.
+    fn team_slope_of_few(&self) -> Option<[f64; 2]> {
+        let n = self.pts.len();
+        if n != 3 + self.f {
+            return None;
+        }
+        let sd = self.noise.std()?;
+        let own = self.pts[0];
+        // The unit slope of the plane through the own reading and neighbours a and b, if it
+        // is beyond doubt.
+        let slope = |a: usize, b: usize| -> Option<[f64; 2]> {
+            let (pa, pb) = (self.pts[a], self.pts[b]);
+            let c = [
+                (own[0] + pa[0] + pb[0]) / 3.0,
+                (own[1] + pa[1] + pb[1]) / 3.0,
+                (own[2] + pa[2] + pb[2]) / 3.0,
+            ];
+            let (mut xx, mut xy, mut yy, mut xz, mut yz) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for p in [own, pa, pb] {
+                let (dx, dy, dz) = (p[0] - c[0], p[1] - c[1], p[2] - c[2]);
+                xx += dx * dx;
+                xy += dx * dy;
+                yy += dy * dy;
+                xz += dx * dz;
+                yz += dy * dz;
+            }
+            let det = xx * yy - xy * xy;
+            let tr = xx + yy;
+            let lambda_min = 0.5 * (tr - (tr * tr - 4.0 * det).max(0.0).sqrt());
+            if !(det > 0.0 && lambda_min > 0.0) {
+                return None;
+            }
+            let g = [(yy * xz - xy * yz) / det, (xx * yz - xy * xz) / det];
+            let norm = g[0].hypot(g[1]);
+            let se = sd / lambda_min.sqrt();
+            (norm.is_finite() && norm > SLOPE_Z * se).then(|| [g[0] / norm, g[1] / norm])
+        };
+        let mut sum = [0.0; 2];
+        for a in 1..n {
+            for b in a + 1..n {
+                let u = slope(a, b)?;
+                sum = [sum[0] + u[0], sum[1] + u[1]];
+            }
+        }
+        let norm = sum[0].hypot(sum[1]);
+        if !(norm > 0.0) {
+            return None;
+        }
+        let mean = [sum[0] / norm, sum[1] / norm];
+        let agree = FEW_SLOPES_AGREE_RAD.cos();
+        for a in 1..n {
+            for b in a + 1..n {
+                let u = slope(a, b)?;
+                if u[0] * mean[0] + u[1] * mean[1] < agree {
+                    return None;
+                }
+            }
+        }
+        Some(mean)
+    }
+
     /// Whether this tick's readings (`pts`) are enough for [`team_slope`](Self::team_slope):
     /// 4 + F of them, so that F can be dropped and the plane still has a degree of freedom.
     fn slope_testable(&self) -> bool {
@@ -455,7 +529,10 @@ impl Controller for NmSsc {
         // peak is not where the team is, and the robot moves its share of the estimate up the
         // slope, at SLOPE_SPEED_M_S, until they no longer do.
         let shared = if peak.is_none() && self.settled {
-            match self.team_slope(Trimming::Residuals) {
+            match self
+                .team_slope(Trimming::Residuals)
+                .or_else(|| self.team_slope_of_few())
+            {
                 Some(u) => {
                     let step = SLOPE_SPEED_M_S * sense.dt_s;
                     self.shared.shift([u[0] * step, u[1] * step])
@@ -655,6 +732,60 @@ mod tests {
     /// The team's slope: up a plane through six readings round a point, it points up the
     /// plane; on flat readings it says nothing; and one reading that lies (far too bright)
     /// is trimmed away with F = 1 but turns the slope with F = 0.
+    #[test]
+    fn with_three_plus_f_readings_the_team_slope_needs_every_plane_to_agree_so_a_liar_only_stops_it(
+    ) {
+        // The own reading at the origin, three neighbours round it 0.2 m away.
+        let at = [[0.0, 0.0], [0.2, 0.0], [-0.1, 0.17], [-0.1, -0.17]];
+        let jitter = [0.003, -0.002, 0.004, -0.003];
+        let mut c = NmSsc::new(&params(true));
+        assert_eq!(c.f, 1);
+        // The own readings' tick-to-tick noise: about 0.01.
+        for k in 0..40 {
+            c.noise
+                .add(5.0 + if k % 2 == 0 { 0.01 } else { -0.01 }, 0.01);
+        }
+        assert!(c.noise.std().is_some());
+        let with = |c: &mut NmSsc, z: &dyn Fn([f64; 2]) -> f64, liar: Option<f64>| {
+            c.pts.clear();
+            for (k, p) in at.iter().enumerate() {
+                let v = if k == 2 { liar.unwrap_or(z(*p)) } else { z(*p) };
+                c.pts.push([p[0], p[1], v + jitter[k]]);
+            }
+        };
+        // Up a clear slope east (1 per metre): every plane through the own reading and two
+        // neighbours says east.
+        let east = |p: [f64; 2]| 5.0 + p[0];
+        with(&mut c, &east, None);
+        assert!(
+            !c.slope_testable(),
+            "one reading too few for the trimmed plane"
+        );
+        let u = c.team_slope_of_few().expect("a clear slope");
+        assert!(u[0] > 0.99 && u[1].abs() < 0.1, "{u:?}");
+        // Flat readings: no plane slopes beyond doubt.
+        with(&mut c, &|_| 5.0, None);
+        assert_eq!(c.team_slope_of_few(), None, "flat readings");
+        // On flat readings a liar (neighbour 2, north-west, far too bright) tilts the planes it
+        // is in, but the plane without it is flat: the estimate stays.
+        with(&mut c, &|_| 5.0, Some(9.0));
+        assert_eq!(c.team_slope_of_few(), None, "a liar alone moves nothing");
+        // Up the slope, the same liar makes the planes disagree: it stops the move.
+        with(&mut c, &east, Some(9.0));
+        assert_eq!(c.team_slope_of_few(), None, "a liar can stop it");
+        // Three robots in a line say nothing across it.
+        let line = [[0.0, 0.0], [0.2, 0.0], [-0.2, 0.0], [0.1, 0.0]];
+        c.pts.clear();
+        for (k, p) in line.iter().enumerate() {
+            c.pts.push([p[0], p[1], 5.0 + p[1] + jitter[k]]);
+        }
+        assert_eq!(c.team_slope_of_few(), None, "collinear");
+        // Only with exactly 3 + F readings.
+        with(&mut c, &east, None);
+        c.pts.truncate(3);
+        assert_eq!(c.team_slope_of_few(), None, "too few");
+    }
+
     #[test]
     fn the_team_slope_points_up_the_readings_trims_a_liar_and_ignores_a_flat_field() {
         let ring: Vec<[f64; 2]> = (0..6)
