@@ -248,6 +248,15 @@ fn cmd_sweep(a: SweepArgs) -> ExitCode {
     };
     match sweep::sweep(&spec) {
         Ok(agg) => {
+            let broken = agg["runs_with_unplanned_deaths"].as_u64().unwrap_or(0);
+            if broken > 0 {
+                eprintln!(
+                    "warning: {broken} run(s) had a robot die that no fault planned (crash, or \
+                     hang: no answer within lockstep_timeout_s); on a loaded machine that is the \
+                     load, not the scenario: see the unplanned_deaths column of {}",
+                    a.out.join("sweep.csv").display()
+                );
+            }
             if !a.quiet {
                 println!("{}", serde_json::to_string_pretty(&agg).unwrap_or_default());
             }

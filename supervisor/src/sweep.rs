@@ -65,7 +65,7 @@ pub struct Row {
 }
 
 /// The columns of `sweep.csv`.
-pub const CSV_HEADER: &str = "seed,controller,all_reached,time_to_source_s,normalised_time,consensus_time_s,min_pair_distance_m,collisions,obstacle_collisions,exit_code";
+pub const CSV_HEADER: &str = "seed,controller,all_reached,time_to_source_s,normalised_time,consensus_time_s,min_pair_distance_m,collisions,obstacle_collisions,exit_code,unplanned_deaths";
 
 fn cell(v: &Value) -> String {
     match v {
@@ -77,11 +77,26 @@ fn cell(v: &Value) -> String {
     }
 }
 
+/// The robots of a run that died without a fault that planned it (`crash`, `hang`: a fault
+/// record with no injection time), `None` without a summary. Lockstep runs repeat tick for
+/// tick, so on a loaded machine this is how a run that a timeout broke shows: a robot that
+/// did not answer a tick within `lockstep_timeout_s` was declared dead (`hang`), and the run
+/// is not the scenario's result.
+pub fn unplanned_deaths(summary: &Value) -> Option<u64> {
+    let faults = summary.get("faults")?.as_array()?;
+    Some(
+        faults
+            .iter()
+            .filter(|f| f["at_s"].is_null() && matches!(f["kind"].as_str(), Some("crash" | "hang")))
+            .count() as u64,
+    )
+}
+
 impl Row {
     fn csv(&self) -> String {
         let s = &self.summary;
         format!(
-            "{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{}",
             self.seed,
             cell(&s["controller"]),
             cell(&s["all_reached"]),
@@ -92,6 +107,7 @@ impl Row {
             cell(&s["collisions"]),
             cell(&s["obstacle_collisions"]),
             self.exit_code.map_or(String::new(), |c| c.to_string()),
+            unplanned_deaths(s).map_or(String::new(), |n| n.to_string()),
         )
     }
 }
@@ -156,6 +172,8 @@ pub fn aggregate(rows: &[Row]) -> Value {
         "runs_with_collisions": rows.iter().filter(|r| r.summary["collisions"].as_u64().unwrap_or(0) > 0).count(),
         "runs_with_obstacle_collisions": rows.iter().filter(|r| r.summary["obstacle_collisions"].as_u64().unwrap_or(0) > 0).count(),
         "failed_runs": failed,
+        "unplanned_deaths": rows.iter().filter_map(|r| unplanned_deaths(&r.summary)).sum::<u64>(),
+        "runs_with_unplanned_deaths": rows.iter().filter(|r| unplanned_deaths(&r.summary).unwrap_or(0) > 0).count(),
         "controller": rows.first().map_or(Value::Null, |r| r.summary["controller"].clone()),
         "scenario": rows.first().map_or(Value::Null, |r| r.summary["scenario"].clone()),
         "robots": rows.first().map_or(Value::Null, |r| r.summary["robots"].clone()),
@@ -311,7 +329,19 @@ mod tests {
                             "min_pair_distance_m": 0.5, "collisions": 0, "obstacle_collisions": 2}),
             exit_code: Some(0),
         };
-        assert_eq!(r.csv(), "3,esc,false,,,,0.5,0,2,0");
+        assert_eq!(r.csv(), "3,esc,false,,,,0.5,0,2,0,");
+        let died = Row {
+            summary: json!({"faults": [
+                {"kind": "hang", "robot": 1, "at_s": null},
+                {"kind": "kill", "robot": 2, "at_s": 1.0},
+                {"kind": "crash", "robot": 0, "at_s": null},
+            ]}),
+            ..r.clone()
+        };
+        assert!(died.csv().ends_with(",2"), "{}", died.csv());
+        let a = aggregate(&[r.clone(), died]);
+        assert_eq!(a["unplanned_deaths"], 2);
+        assert_eq!(a["runs_with_unplanned_deaths"], 1);
         assert_eq!(CSV_HEADER.split(',').count(), r.csv().split(',').count());
     }
 }

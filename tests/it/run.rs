@@ -353,6 +353,19 @@ fn a_sweep_runs_every_seed_and_leaves_out_what_it_is_told_to() {
         .map(|l| l.split(',').next().unwrap())
         .collect();
     assert_eq!(seeds, ["1", "2"], "{table}");
+    // No robot of these runs died unplanned: the last column says 0 for each.
+    assert!(
+        table
+            .lines()
+            .next()
+            .unwrap()
+            .ends_with(",exit_code,unplanned_deaths"),
+        "{table}"
+    );
+    assert!(
+        table.lines().skip(1).all(|l| l.ends_with(",0,0")),
+        "{table}"
+    );
     for seed in ["seed-1", "seed-2"] {
         let run = csv_only.join("runs").join(seed);
         assert!(run.join("summary.json").exists(), "{seed}");
