@@ -543,6 +543,19 @@ impl Controller for NmSsc {
             shared
         };
 
+        // An estimate inside an obstacle, where no robot can stand and no reading came from,
+        // is an extrapolation past a wall (a peak fitted along its far side): forgotten, the
+        // robot seeks again, round the obstacle where its own slope leads into it.
+        let shared = match shared {
+            Some(x) if peak.is_none() && self.route.clearance(x) < 0.0 => {
+                self.shared.forget();
+                self.settled = false;
+                self.sigma = 1.0;
+                None
+            }
+            other => other,
+        };
+
         // A robot cut off from everyone (walls occlude links), with no peak of its own, has
         // nothing that confirms the team's estimate it holds, which may have been some
         // neighbour's early mistake: it keeps its share to report, but seeks on its own — no
@@ -998,6 +1011,45 @@ mod tests {
             light: 1.0,
             estimate,
         }
+    }
+
+    /// Three neighbours report one estimate (2F + 1 with F = 1), which a robot without one
+    /// takes. Inside a wall it is forgotten again at once — the robot reports none and seeks
+    /// — and next to the wall it is kept.
+    #[test]
+    fn an_estimate_inside_an_obstacle_is_forgotten_and_one_beside_it_kept() {
+        use ipc_types::scenario::Obstacle;
+        let wall = Obstacle::Rect {
+            min: [0.0, 0.45],
+            max: [1.0, 0.6],
+        };
+        let run = |x: [f64; 2]| {
+            let mut p = params(true);
+            p.robots = 4;
+            p.obstacles = vec![wall.clone()];
+            let mut c = NmSsc::new(&p);
+            let at = [[0.2, 0.2], [0.4, 0.2], [0.3, 0.05]];
+            let mut told = Vec::new();
+            for tick in 0..5u64 {
+                let nbs: Vec<Neighbour> = (0..3)
+                    .map(|k| Neighbour {
+                        tick,
+                        ..neighbour(k as u32 + 1, at[k], Some(x))
+                    })
+                    .collect();
+                let out = c.step(
+                    &sense(tick, [0.3, 0.3, 0.0], 5.0, 2.0),
+                    &nbs,
+                    &FixedClock(tick as f64 * 0.01),
+                );
+                told.push(out.estimate);
+            }
+            told
+        };
+        let inside = run([0.5, 0.5]);
+        assert!(inside.iter().all(|e| e.is_none()), "{inside:?}");
+        let beside = run([0.5, 0.44]);
+        assert!(beside.iter().all(|e| e == &Some([0.5, 0.44])), "{beside:?}");
     }
 
     /// A robot alone, with no estimate, just east of a wall with the peak behind it: once its

@@ -127,6 +127,11 @@ impl SharedEstimate {
         self
     }
 
+    /// Forgets the own share: the robot has no estimate until it takes one again.
+    pub fn forget(&mut self) {
+        self.x = None;
+    }
+
     /// The current state.
     pub fn get(&self) -> Option<[f64; 2]> {
         self.x
