@@ -43,8 +43,8 @@ use super::esc::phase;
 use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
-    clamp_norm, deadband, fit_plane, lone_climb_round, trim, Formation, Fresh, NoiseLevel, Plane,
-    QuadFit, DEADBAND_M, MISFIT_RATIO, OWN,
+    clamp_norm, deadband, fit_plane, lone_climb_round, min_eigen_2x2, trim, Formation, Fresh,
+    NoiseLevel, Plane, QuadFit, DEADBAND_M, MISFIT_RATIO, OWN,
 };
 use super::route::Route;
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
@@ -366,8 +366,7 @@ impl NmSsc {
                 yz += dy * dz;
             }
             let det = xx * yy - xy * xy;
-            let tr = xx + yy;
-            let lambda_min = 0.5 * (tr - (tr * tr - 4.0 * det).max(0.0).sqrt());
+            let lambda_min = min_eigen_2x2(xx, xy, yy);
             if !(det > 0.0 && lambda_min > 0.0) {
                 return None;
             }
