@@ -886,6 +886,42 @@ pub struct StartState {
 pub const MAX_START_DRAWS: usize = 10_000;
 
 impl Scenario {
+    /// What the scenario asks of its controller that the controller cannot give, though it
+    /// runs: one sentence each, for the user to read before the results (`fleet run`, `sweep`
+    /// and `check` print them as notes). Today one: nm-ssc and gradient share their source
+    /// estimate by W-MSR, which with `resilience_f` = F lets a robot without an own estimate
+    /// take the team's only from 2F + 1 neighbours, and guarantees agreement only on graphs
+    /// that are (2F + 1)-robust. A robot that hears fewer than 2F + 1 has neither: every robot
+    /// of a ring (two neighbours) or of an `all` team of 2F + 1 or fewer. `range` is not judged:
+    /// who hears whom changes as the robots move.
+    pub fn advisories(&self) -> Vec<String> {
+        let mut notes = Vec::new();
+        let c = &self.controller;
+        let f = c.resilience_f as usize;
+        let shares = matches!(c.kind, ControllerKind::NmSsc | ControllerKind::Gradient);
+        let n = self.robots.count as usize;
+        let (hears, how) = match self.comms.topology {
+            Topology::All => (Some(n.saturating_sub(1)), "all"),
+            Topology::Ring => (Some(n.saturating_sub(1).min(2)), "ring"),
+            Topology::Range => (None, "range"),
+        };
+        if let Some(h) = hears.filter(|&h| shares && f > 0 && h < 2 * f + 1) {
+            let joins = if c.join_agreement_m.is_some_and(|m| m > 0.0) && h > f {
+                "takes the team's only where its neighbours agree (controller.join_agreement_m)"
+            } else {
+                "never takes the team's"
+            };
+            notes.push(format!(
+                "controller.resilience_f = {f} asks for 2F + 1 = {} neighbours, and each robot \
+                 hears {h} (comms.topology = \"{how}\", {n} robots): a robot without an own \
+                 source estimate {joins}, and W-MSR does not guarantee that the robots' \
+                 estimates agree (docs/controllers.md §3)",
+                2 * f + 1
+            ));
+        }
+        notes
+    }
+
     /// The host robot `robot` runs on, `None` for the home host (world and supervisor).
     pub fn host_of(&self, robot: u32) -> Option<crate::ids::HostName> {
         self.hosts
@@ -1567,6 +1603,45 @@ mod tests {
         assert_eq!(s.controller.kind, ControllerKind::NmSsc);
         assert_eq!(s.ticks(), 2000);
         assert!(s.problems().is_empty());
+    }
+
+    /// A team where each robot hears fewer than 2F + 1 gets a note (a ring, an `all` team of
+    /// three with F = 1); seven in `all`, F = 0, esc, and `range` get none.
+    #[test]
+    fn a_team_that_hears_fewer_than_two_f_plus_one_gets_a_note() {
+        let notes = |toml: &str| parse(toml).advisories();
+        let ring = notes("name = \"x\"\n[robots]\ncount = 6\n[comms]\ntopology = \"ring\"");
+        assert_eq!(ring.len(), 1, "{ring:?}");
+        assert!(
+            ring[0].contains("hears 2") && ring[0].contains("never takes"),
+            "{ring:?}"
+        );
+        let three = notes("name = \"x\"\n[robots]\ncount = 3");
+        assert_eq!(three.len(), 1, "{three:?}");
+        assert!(three[0].contains("\"all\", 3 robots"), "{three:?}");
+        let agreeing = notes(
+            "name = \"x\"\n[robots]\ncount = 6\n[comms]\ntopology = \"ring\"\n[controller]\njoin_agreement_m = 0.1",
+        );
+        assert!(
+            agreeing[0].contains("only where its neighbours agree"),
+            "{agreeing:?}"
+        );
+        for quiet in [
+            "name = \"x\"\n[robots]\ncount = 7",
+            "name = \"x\"\n[robots]\ncount = 3\n[controller]\nresilience_f = 0",
+            "name = \"x\"\n[robots]\ncount = 6\n[comms]\ntopology = \"ring\"\n[controller]\nkind = \"esc\"",
+            "name = \"x\"\n[robots]\ncount = 6\n[comms]\ntopology = \"range\"",
+        ] {
+            assert!(notes(quiet).is_empty(), "{quiet}: {:?}", notes(quiet));
+        }
+        // F = 2 asks for five: seven in `all` hear six, five hear four.
+        let f2 = |count: u32| {
+            notes(&format!(
+                "name = \"x\"\n[robots]\ncount = {count}\n[controller]\nresilience_f = 2"
+            ))
+        };
+        assert!(f2(7).is_empty());
+        assert_eq!(f2(5).len(), 1);
     }
 
     #[test]

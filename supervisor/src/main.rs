@@ -90,6 +90,7 @@ fn main() -> ExitCode {
         },
         Cmd::Check(a) => match load(&a.scenario, &a.set, &[]) {
             Ok(s) => {
+                print_notes(&s);
                 println!(
                     "{}: ok ({} robots, {} ticks)",
                     a.scenario,
@@ -119,6 +120,13 @@ fn report(errors: &[ScenarioError]) -> ExitCode {
         eprintln!("error: {e}");
     }
     ExitCode::from(BAD_INPUT)
+}
+
+/// Prints the scenario's [advisories](Scenario::advisories) on stderr, one `note:` line each.
+fn print_notes(s: &Scenario) {
+    for n in s.advisories() {
+        eprintln!("note: {n}");
+    }
 }
 
 /// Loads, overrides and checks a scenario; prints every problem and gives exit code 2.
@@ -200,8 +208,9 @@ fn cmd_sweep(a: SweepArgs) -> ExitCode {
         Ok(read) => read,
         Err(e) => return report(&[e]),
     };
-    if let Err(code) = parse(&file, &text, &a.set, &flags) {
-        return code;
+    match parse(&file, &text, &a.set, &flags) {
+        Ok(s) => print_notes(&s),
+        Err(code) => return code,
     }
     // The start poses are drawn from the seed, so a start box too small for the team fails
     // for some seeds only: check every seed's too (sweeps too long for that are refused
@@ -316,6 +325,9 @@ fn cmd_run(a: RunArgs) -> ExitCode {
         record: !a.no_record,
         listen: a.listen.clone(),
     };
+    if !a.quiet {
+        print_notes(&scenario);
+    }
     let plots = !a.no_plots && !a.no_record;
     let extra = record::RecordOptions {
         mcap: !a.no_record && !a.no_mcap,

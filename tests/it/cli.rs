@@ -123,3 +123,27 @@ fn check_accepts_a_good_scenario_and_refuses_a_bad_override() {
     let missing = run_fleet(&["check", "no-such-scenario"]);
     assert_eq!(missing.status.code(), Some(2));
 }
+
+/// A team whose robots hear fewer than the 2F + 1 neighbours W-MSR needs runs, with a note
+/// that says so (paper-3: three robots, F = 1); paper-7's seven get none, nor paper-3 with
+/// F = 0.
+#[test]
+fn check_notes_a_team_too_small_for_its_resilience() {
+    let note = |args: &[&str]| {
+        let r = run_fleet(args);
+        assert!(r.status.success(), "{args:?}");
+        String::from_utf8_lossy(&r.stderr)
+            .lines()
+            .filter(|l| l.starts_with("note: "))
+            .map(str::to_owned)
+            .collect::<Vec<_>>()
+    };
+    let small = note(&["check", "paper-3"]);
+    assert_eq!(small.len(), 1, "{small:?}");
+    assert!(
+        small[0].contains("resilience_f = 1") && small[0].contains("hears 2"),
+        "{small:?}"
+    );
+    assert!(note(&["check", "paper-7"]).is_empty());
+    assert!(note(&["check", "paper-3", "--set", "controller.resilience_f=0"]).is_empty());
+}
