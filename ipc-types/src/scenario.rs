@@ -890,10 +890,11 @@ impl Scenario {
     /// runs: one sentence each, for the user to read before the results (`fleet run`, `sweep`
     /// and `check` print them as notes). Today one: nm-ssc and gradient share their source
     /// estimate by W-MSR, which with `resilience_f` = F lets a robot without an own estimate
-    /// take the team's only from 2F + 1 neighbours, and guarantees agreement only on graphs
-    /// that are (2F + 1)-robust. A robot that hears fewer than 2F + 1 has neither: every robot
-    /// of a ring (two neighbours) or of an `all` team of 2F + 1 or fewer. `range` is not judged:
-    /// who hears whom changes as the robots move.
+    /// take the team's only from 2F + 1 neighbours, and guarantees agreement only where the
+    /// graph is robust enough for F (a complete graph needs 3F + 1 robots or more; a ring of
+    /// four or more is not, for any F ≥ 1). A robot that hears fewer than 2F + 1 has neither:
+    /// every robot of a ring (two neighbours) or of an `all` team of 2F + 1 or fewer. `range` is
+    /// not judged: who hears whom changes as the robots move.
     pub fn advisories(&self) -> Vec<String> {
         let mut notes = Vec::new();
         let c = &self.controller;
