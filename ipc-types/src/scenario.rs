@@ -240,6 +240,17 @@ pub enum Topology {
     Range,
 }
 
+impl Topology {
+    /// The name used in files and on the command line.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Topology::All => "all",
+            Topology::Ring => "ring",
+            Topology::Range => "range",
+        }
+    }
+}
+
 /// `[comms]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -901,10 +912,11 @@ impl Scenario {
         let f = c.resilience_f as usize;
         let shares = matches!(c.kind, ControllerKind::NmSsc | ControllerKind::Gradient);
         let n = self.robots.count as usize;
-        let (hears, how) = match self.comms.topology {
-            Topology::All => (Some(n.saturating_sub(1)), "all"),
-            Topology::Ring => (Some(n.saturating_sub(1).min(2)), "ring"),
-            Topology::Range => (None, "range"),
+        let how = self.comms.topology.as_str();
+        let hears = match self.comms.topology {
+            Topology::All => Some(n.saturating_sub(1)),
+            Topology::Ring => Some(n.saturating_sub(1).min(2)),
+            Topology::Range => None,
         };
         if let Some(h) = hears.filter(|&h| shares && f > 0 && h < 2 * f + 1) {
             let joins = if c.join_agreement_m.is_some_and(|m| m > 0.0) && h > f {

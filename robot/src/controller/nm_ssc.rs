@@ -399,6 +399,12 @@ impl NmSsc {
         Some(mean)
     }
 
+    /// Seeks on its own again: the full dither, not settled.
+    fn seek_again(&mut self) {
+        self.sigma = 1.0;
+        self.settled = false;
+    }
+
     /// Whether this tick's readings (`pts`) are enough for [`team_slope`](Self::team_slope):
     /// 4 + F of them, so that F can be dropped and the plane still has a degree of freedom.
     fn slope_testable(&self) -> bool {
@@ -548,8 +554,7 @@ impl Controller for NmSsc {
         let shared = match shared {
             Some(x) if peak.is_none() && self.route.clearance(x) < 0.0 => {
                 self.shared.forget();
-                self.settled = false;
-                self.sigma = 1.0;
+                self.seek_again();
                 None
             }
             other => other,
@@ -566,8 +571,7 @@ impl Controller for NmSsc {
         let lonely = peak.is_none()
             && (sense.tick.saturating_sub(self.heard_tick) as f64) * sense.dt_s >= LONELY_S;
         if lonely {
-            self.sigma = 1.0;
-            self.settled = false;
+            self.seek_again();
         }
         let shared_for_slot = if lonely { None } else { shared };
 

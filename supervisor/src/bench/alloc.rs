@@ -102,7 +102,7 @@ fn one_run(
     }
     Ok(json!({
         "robots": robots,
-        "topology": super::topology_name(topology),
+        "topology": topology.as_str(),
         "ticks": s.ticks(),
         "world": {
             "counted_ticks": world["ticks"],

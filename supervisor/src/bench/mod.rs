@@ -150,16 +150,7 @@ fn parse_controller(s: &str) -> Result<ControllerKind, String> {
 
 fn parse_topology(s: &str) -> Result<Topology, String> {
     use Topology::{All, Range, Ring};
-    by_name(s, &[All, Ring, Range], topology_name, "topology")
-}
-
-/// The scenario's name for a topology.
-pub fn topology_name(t: Topology) -> &'static str {
-    match t {
-        Topology::All => "all",
-        Topology::Ring => "ring",
-        Topology::Range => "range",
-    }
+    by_name(s, &[All, Ring, Range], Topology::as_str, "topology")
 }
 
 /// paper-3 with `robots` robots spread at paper-3's density, `topology` (with
@@ -169,7 +160,7 @@ pub fn paper3_like(robots: u32, topology: Topology, duration_s: f64) -> Result<S
     let mut s = crate::scenario_file::parse(&file, &text, &[])
         .map_err(|e| anyhow!("{}", e.first().map(ToString::to_string).unwrap_or_default()))?;
     let side = spread::box_side_m(robots);
-    s.name = format!("bench-{}-{robots}", topology_name(topology));
+    s.name = format!("bench-{}-{robots}", topology.as_str());
     s.robots.count = robots;
     s.robots.init_box = [[-side / 2.0, side / 2.0], [-side / 2.0, side / 2.0]];
     s.comms.topology = topology;
@@ -293,7 +284,7 @@ mod tests {
         assert_eq!(parse_topology("range"), Ok(Topology::Range));
         assert!(parse_topology("mesh").is_err());
         for t in [Topology::All, Topology::Ring, Topology::Range] {
-            assert_eq!(parse_topology(topology_name(t)), Ok(t));
+            assert_eq!(parse_topology(t.as_str()), Ok(t));
         }
     }
 }

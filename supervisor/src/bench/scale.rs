@@ -70,7 +70,7 @@ pub fn measure(spec: &ScaleSpec, mut progress: impl FnMut(&Value)) -> Result<Vec
         let row = one_size(spec, n, &base).unwrap_or_else(|e| {
             json!({
                 "robots": n,
-                "topology": super::topology_name(spec.topology),
+                "topology": spec.topology.as_str(),
                 "error": format!("{e:#}"),
             })
         });
@@ -208,7 +208,7 @@ fn one_size(spec: &ScaleSpec, n: u32, base: &Path) -> Result<Value> {
     scenario.supervisor.spin_us = spec.spin_us;
     scenario.controller.kind = spec.controller;
     let ticks = scenario.ticks();
-    let dir = base.join(format!("{}-{n}", super::topology_name(spec.topology)));
+    let dir = base.join(format!("{}-{n}", spec.topology.as_str()));
     std::fs::create_dir_all(&dir)?;
     // The real fleet and the raw loop take turns, so that a machine that gets busier slows
     // both alike; the medians are reported.
@@ -316,7 +316,7 @@ fn row(
     let first_raw = raw.first().map(|(r, _)| r);
     json!({
         "robots": n,
-        "topology": super::topology_name(spec.topology),
+        "topology": spec.topology.as_str(),
         "ticks_per_s": ticks_per_s,
         "raw_ticks_per_s": raw_median,
         "ratio": raw_median.map(|r| ticks_per_s / r),

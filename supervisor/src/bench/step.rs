@@ -26,7 +26,7 @@ pub fn measure(
         for &topology in topologies {
             for &n in robots {
                 let s = super::paper3_like(n, topology, 1.0)?;
-                let name = format!("{}-{n}", super::topology_name(topology));
+                let name = format!("{}-{n}", topology.as_str());
                 let scen = dir.join(format!("{name}.toml"));
                 std::fs::write(&scen, toml::to_string(&s)?)?;
                 let out = dir.join(format!("{name}.json"));
@@ -50,7 +50,7 @@ pub fn measure(
                     &std::fs::read_to_string(&out).context("the step benchmark wrote no result")?,
                 )?;
                 for mut row in doc.as_array().cloned().unwrap_or_default() {
-                    row["topology"] = Value::from(super::topology_name(topology));
+                    row["topology"] = Value::from(topology.as_str());
                     rows.push(row);
                 }
             }
