@@ -1784,6 +1784,22 @@ impl Track {
     pub fn miss(&self, p: &Plane) -> f64 {
         p.gradient[0] * self.dir[0] + p.gradient[1] * self.dir[1] - self.slope
     }
+
+    /// The gradient `g` with its component along the track replaced by the measured slope,
+    /// where the track proves that component's sign wrong (the measured slope is more than
+    /// [`TRACK_Z`] standard errors from zero, on the other side); else `g`. The component
+    /// across the track, which the track cannot measure, stays. A track that only finds the
+    /// field flatter than `g` says does not overrule it: in a field below the sensors' noise
+    /// the team's plane is what keeps the team together.
+    pub fn hold_to(&self, g: [f64; 2]) -> [f64; 2] {
+        let along = g[0] * self.dir[0] + g[1] * self.dir[1];
+        if self.slope.abs() > TRACK_Z * self.se && self.slope * along < 0.0 {
+            let miss = along - self.slope;
+            [g[0] - miss * self.dir[0], g[1] - miss * self.dir[1]]
+        } else {
+            g
+        }
+    }
 }
 
 /// The slope along the robot's own track of `history` (entries [tick, x, y, reading,
@@ -2201,7 +2217,13 @@ impl Controller for Gradient {
                 (Mode::Settle, coop(clamp_norm(pull, self.v_max)))
             }
             (true, None, Some(_), _) if local.is_some() => {
+                // Along its own track the robot measures the slope itself: where that proves
+                // the plane's part along the track wrong in sign, the measured slope replaces
+                // it. Readings of a team strung out along a wall fit no plane; the team
+                // climbed one that fell along every robot's track (`hook-lamp-6`,
+                // docs/results.md).
                 let g = local.map_or([0.0; 2], |pl| pl.gradient);
+                let g = own_track(&self.history, sense.tick).map_or(g, |t| t.hold_to(g));
                 let mut up = [self.gain * g[0], self.gain * g[1]];
                 // Where the slope leads into an obstacle, the way round it, at the same speed.
                 if let Some(leg) = way_round_up(&mut self.route, pos, g) {
@@ -2959,6 +2981,29 @@ mod track_tests {
         assert!(!flat.contradicts(&plane([0.8, -0.4])));
         assert!(flat.contradicts(&plane([-0.8, 0.4])));
         assert!(flat.miss(&plane([0.0, 0.0])).abs() < flat.miss(&plane([-0.8, 0.4])).abs());
+    }
+
+    #[test]
+    fn a_gradient_the_own_track_contradicts_takes_the_tracks_slope_along_it() {
+        let field = |x: f64, y: f64| 0.8 * x - 0.4 * y;
+        let track = own_track(&history(40, field, 0.0), 40).unwrap();
+        // Near the truth: kept as it is.
+        assert_eq!(track.hold_to([0.8, -0.4]), [0.8, -0.4]);
+        // Pointing back along the track: its part along the track becomes the measured slope,
+        // and the part across it stays.
+        let wrong = [-0.8, 0.4];
+        let held = track.hold_to(wrong);
+        let along = held[0] * track.dir[0] + held[1] * track.dir[1];
+        assert!((along - track.slope).abs() < 1e-12, "{held:?}");
+        let across = |g: [f64; 2]| -g[0] * track.dir[1] + g[1] * track.dir[0];
+        assert!((across(held) - across(wrong)).abs() < 1e-12, "{held:?}");
+        assert!(along > 0.0, "uphill along the track: {held:?}");
+        // Steeper than the track, but uphill along it as well: kept.
+        assert_eq!(track.hold_to([2.0, -1.0]), [2.0, -1.0]);
+        // A track that finds no slope beyond its error overrules nothing.
+        let flat = own_track(&history(40, |_, _| 0.0, 0.0), 40).unwrap();
+        assert!(flat.slope.abs() < TRACK_Z * flat.se, "{flat:?}");
+        assert_eq!(flat.hold_to(wrong), wrong);
     }
 
     #[test]
