@@ -135,12 +135,9 @@ def main():
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
             "written and frozen before any controller ran on them (ten sets, each written "
-            "before the revision that first ran it). This revision's change (nm-ssc only: a "
-            "robot that gathers without an estimate corrects the team's readings for each "
-            "robot's level, as a running fit of them knows it, before it climbs their slope, "
-            "docs/controllers.md §3 step 6) came from diagnosing `narrow-gauss-6` of the third "
-            "set (docs/results.md, discussion); the previous one (gradient's levels and its way "
-            "back to the team) from the same scenario.",
+            "before the revision that first ran it). Each controller's rows are of the last "
+            "revision that swept them over these seeds, which the text below the tables names; "
+            "later revisions measured both controllers over seeds 1–100 (below).",
         ]
         for u, role in untuned:
             if (base / u).exists():
