@@ -2087,9 +2087,10 @@ impl Controller for Gradient {
         // ones: where the quadratic model cannot hold the field (at a wall, far off), the fit's
         // levels take up field, and subtracting them invents a slope (`hook-lamp-6`,
         // docs/results.md). Uncorrected readings have nothing to drop.
-        let track = corrected
-            .then(|| own_track(&self.history, sense.tick))
-            .flatten();
+        // The own track is computed at most once a tick: this guard and the ascent ask for it.
+        let track_cell = std::cell::OnceCell::new();
+        let own = || *track_cell.get_or_init(|| own_track(&self.history, sense.tick));
+        let track = corrected.then(own).flatten();
         if let Some(track) = track {
             let corrected = fit_plane(&self.corrected, &self.keep);
             let raw = fit_plane(&self.pts, &self.keep);
@@ -2223,7 +2224,7 @@ impl Controller for Gradient {
                 // climbed one that fell along every robot's track (`hook-lamp-6`,
                 // docs/results.md).
                 let g = local.map_or([0.0; 2], |pl| pl.gradient);
-                let g = own_track(&self.history, sense.tick).map_or(g, |t| t.hold_to(g));
+                let g = own().map_or(g, |t| t.hold_to(g));
                 let mut up = [self.gain * g[0], self.gain * g[1]];
                 // Where the slope leads into an obstacle, the way round it, at the same speed.
                 if let Some(leg) = way_round_up(&mut self.route, pos, g) {
