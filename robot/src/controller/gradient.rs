@@ -1755,7 +1755,7 @@ pub const MISFIT_RATIO: f64 = 3.0;
 
 /// Own readings kept for pairing with the neighbours' readings of the same tick, and for
 /// [`own_track`].
-const HISTORY: usize = 16;
+pub const HISTORY: usize = 16;
 
 /// Standard errors by which the slope a corrected plane predicts along the robot's own track
 /// must miss the slope its own readings measure there before the correction is dropped

@@ -37,14 +37,16 @@
 //!    peak of its own takes no slot from the estimate it holds and dithers at full size.
 //! 4. The sum passes the safety filter ([`SafetyFilter`]) before it becomes (v, ω).
 
+use std::f64::consts::FRAC_1_SQRT_2;
+
 use ipc_types::scenario::DitherOn;
 
 use super::esc::phase;
 use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
-    clamp_norm, deadband, fit_plane, lone_climb_round, min_eigen_2x2, trim, Formation, Fresh,
-    NoiseLevel, Plane, QuadFit, DEADBAND_M, MISFIT_RATIO, OWN,
+    clamp_norm, deadband, fit_plane, lone_climb_round, min_eigen_2x2, own_track, trim, Formation,
+    Fresh, NoiseLevel, Plane, QuadFit, DEADBAND_M, HISTORY, MISFIT_RATIO, OWN, TRACK_Z,
 };
 use super::route::Route;
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
@@ -176,6 +178,13 @@ pub struct NmSsc {
     dedup: Dedup,
     route: Route,
     heard_tick: u64,
+    /// The own readings of the last [`HISTORY`] ticks ([tick, x, y, reading, heading]), for
+    /// [`own_track`].
+    history: [[f64; 5]; HISTORY],
+    /// The neighbour whose estimate the pull heads for on probation, if any.
+    probe: Option<u32>,
+    /// Neighbours whose estimate the own track once proved downhill: never probed again.
+    distrusted: Vec<bool>,
 }
 
 impl NmSsc {
@@ -226,6 +235,9 @@ impl NmSsc {
             dedup: Dedup::default(),
             route,
             heard_tick: 0,
+            history: [[f64::NAN; 5]; HISTORY],
+            probe: None,
+            distrusted: vec![false; MAX_ROBOTS],
         }
     }
 
@@ -399,6 +411,58 @@ impl NmSsc {
         Some(mean)
     }
 
+    /// The estimate the pull heads for on probation this tick, where the robot `may` probe
+    /// and hears fewer than 2F + 1 neighbours (this tick's [`readings`](Self::readings)): the
+    /// estimate of the neighbour it probed last tick while that one still reports one, else of
+    /// the first fresh neighbour that reports one and is not distrusted. A liar's estimate
+    /// cannot move the robot's own (it reports none, and W-MSR never takes it); it can only
+    /// lead the robot, and the robot's own readings test where it is led: where its track of
+    /// the last [`HISTORY`] ticks heads towards the estimate (within 45°) and its readings fall
+    /// along it by more than [`TRACK_Z`] standard errors, the estimate lies downhill, and the
+    /// neighbour that reports it is never probed again.
+    fn probation(
+        &mut self,
+        tick: u64,
+        pos: [f64; 2],
+        may: bool,
+        neighbours: &[Neighbour],
+    ) -> Option<[f64; 2]> {
+        if !may || self.pts.len() - 1 > 2 * self.f {
+            self.probe = None;
+            return None;
+        }
+        let reports = |nb: &&Neighbour| {
+            tick.saturating_sub(nb.tick) <= SILENT_AFTER_TICKS
+                && nb
+                    .estimate
+                    .is_some_and(|e| e[0].is_finite() && e[1].is_finite())
+        };
+        let kept = self
+            .probe
+            .and_then(|id| neighbours.iter().filter(reports).find(|nb| nb.id == id));
+        let nb = kept.or_else(|| {
+            neighbours
+                .iter()
+                .filter(reports)
+                .find(|nb| !self.distrusted.get(nb.id as usize).copied().unwrap_or(true))
+        })?;
+        let (id, at) = (nb.id, nb.estimate?);
+        let d = [at[0] - pos[0], at[1] - pos[1]];
+        let r = d[0].hypot(d[1]);
+        let downhill = own_track(&self.history, tick).is_some_and(|t| {
+            t.slope < -TRACK_Z * t.se && t.dir[0] * d[0] + t.dir[1] * d[1] > FRAC_1_SQRT_2 * r
+        });
+        if downhill {
+            if let Some(d) = self.distrusted.get_mut(id as usize) {
+                *d = true;
+            }
+            self.probe = None;
+            return None;
+        }
+        self.probe = Some(id);
+        Some(at)
+    }
+
     /// Seeks on its own again: the full dither, not settled.
     fn seek_again(&mut self) {
         self.sigma = 1.0;
@@ -501,6 +565,8 @@ impl Controller for NmSsc {
         // is well beyond what sensor offsets and noise explain, the own readings were taken
         // where the field is shaped otherwise ([`QuadFit::misfit`]).
         self.noise.add(j, sense.dt_s);
+        self.history[(sense.tick % HISTORY as u64) as usize] =
+            [sense.tick as f64, pos[0], pos[1], j, sense.pose[2]];
         self.readings(sense.tick, sense.pose, j, neighbours);
         let rr = self.noise.std().and_then(|sd| {
             self.fit
@@ -574,11 +640,22 @@ impl Controller for NmSsc {
             self.seek_again();
         }
         let shared_for_slot = if lonely { None } else { shared };
+        // Too few neighbours for W-MSR ever to give the robot a value (fewer than 2F + 1
+        // heard, so never 2F + 1 estimates), no estimate and no peak of its own: the pull
+        // heads for a neighbour's estimate on probation ([`NmSsc::probation`]), which the
+        // robot neither reports nor settles on; it dithers at full size on the way, until
+        // its own fit finds a peak there.
+        let probe = self.probation(
+            sense.tick,
+            pos,
+            shared_for_slot.is_none() && peak.is_none() && !lonely,
+            neighbours,
+        );
+        let pull_to = shared_for_slot.or(probe);
 
         // Where the robot is to settle: its slot of the team's formation round the shared
         // estimate.
-        let slot =
-            shared_for_slot.map(|x| (x, self.formation.slot(pos, neighbours, sense.sensed, x)));
+        let slot = pull_to.map(|x| (x, self.formation.slot(pos, neighbours, sense.sensed, x)));
 
         // The modified dither's shrink factor, from the gradient (in metres: the distance to
         // the peak it implies) beyond what the robot's slot implies — the team's estimate
@@ -1202,6 +1279,63 @@ mod tests {
             u[0].abs() < 1e-6 && (u[1] - TEAM_ASCENT_M_S).abs() < 1e-6,
             "{u:?}"
         );
+    }
+
+    /// The pull on probation: with fewer than 2F + 1 neighbours heard and nothing of its own,
+    /// the robot heads for a neighbour's estimate; where its own track heads that way and its
+    /// readings fall, that neighbour is never probed again and the next one is; a flat track
+    /// proves nothing; 2F + 1 neighbours heard, or a robot that may not probe, probes nothing.
+    #[test]
+    fn a_robot_that_cannot_join_probes_a_neighbours_estimate_and_drops_one_its_track_finds_downhill(
+    ) {
+        let mut p = params(true);
+        p.robots = 5;
+        p.cfg.resilience_f = 1;
+        let mut c = NmSsc::new(&p);
+        let at = |id, p, e| Neighbour {
+            tick: 100,
+            ..neighbour(id, p, e)
+        };
+        let east = at(1, [0.3, 0.0], Some([2.0, 0.0]));
+        let west = at(2, [-0.3, 0.0], Some([-2.0, 0.0]));
+        let nbs = [east, west];
+        // The last HISTORY ticks up to `tick`, driving east 1 cm a tick from x = 0, readings
+        // `light(x)` with a wiggle of ±0.01, so that the track's standard error is not zero.
+        let drive = |c: &mut NmSsc, tick: u64, light: &dyn Fn(f64) -> f64| {
+            for k in 0..HISTORY as u64 {
+                let t = tick - (HISTORY as u64 - 1) + k;
+                let x = 0.01 * k as f64;
+                let wiggle = if k % 2 == 0 { 0.01 } else { -0.01 };
+                c.history[(t % HISTORY as u64) as usize] =
+                    [t as f64, x, 0.0, light(x) + wiggle, 0.0];
+            }
+            let pos = [0.01 * (HISTORY - 1) as f64, 0.0];
+            c.readings(tick, [pos[0], pos[1], 0.0], light(pos[0]), &nbs);
+            pos
+        };
+        // A flat track proves nothing: the first neighbour's estimate, east, is probed.
+        let pos = drive(&mut c, 100, &|_| 1.0);
+        assert_eq!(c.probation(100, pos, true, &nbs), Some([2.0, 0.0]));
+        // Readings falling 2 per metre as it drives east, towards that estimate: dropped.
+        let pos = drive(&mut c, 101, &|x| 1.0 - 2.0 * x);
+        assert_eq!(c.probation(101, pos, true, &nbs), None);
+        // The next tick the other neighbour's (west, behind the track, so not tested by it).
+        let pos = drive(&mut c, 102, &|x| 1.0 - 2.0 * x);
+        assert_eq!(c.probation(102, pos, true, &nbs), Some([-2.0, 0.0]));
+        // The first is never probed again, however its readings look.
+        let lone = [east];
+        c.readings(103, [0.0, 0.0, 0.0], 1.0, &lone);
+        assert_eq!(c.probation(103, [0.0, 0.0], true, &lone), None);
+        // Rising readings towards the estimate keep it.
+        let mut fresh = NmSsc::new(&p);
+        let pos = drive(&mut fresh, 100, &|x| 1.0 + 2.0 * x);
+        assert_eq!(fresh.probation(100, pos, true, &nbs), Some([2.0, 0.0]));
+        // A robot that may not probe (it has an estimate or a peak of its own, or is lonely).
+        assert_eq!(fresh.probation(100, pos, false, &nbs), None);
+        // 2F + 1 = 3 neighbours heard: W-MSR can give it a value, so no probation.
+        let three = [east, west, at(3, [0.0, 0.3], None)];
+        fresh.readings(101, [pos[0], pos[1], 0.0], 1.0, &three);
+        assert_eq!(fresh.probation(101, pos, true, &three), None);
     }
 
     #[test]
