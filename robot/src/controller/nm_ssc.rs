@@ -97,6 +97,10 @@ pub const TETHER_M: f64 = 1.0;
 /// nothing to confirm the team's estimate it holds: it seeks as one with no estimate does.
 pub const LONELY_S: f64 = 1.0;
 
+/// The least shrink factor σ of a robot's dither while its pull heads for a neighbour's
+/// estimate on probation ([`NmSsc::probation`]).
+pub const PROBATION_SIGMA_MIN: f64 = 0.3;
+
 /// A robot with no slot takes the way round an obstacle its own slope leads into only once
 /// it is this close (metres) to one, and keeps to it while the slope still leads into it.
 /// Acting wherever the line up the slope was blocked, the rule cost `paper-7` 1.00 → 0.97
@@ -688,7 +692,19 @@ impl Controller for NmSsc {
                 }
             }
         }
-        let s = self.sigma;
+        // On probation the dither shrinks as it would round a share of the estimate, but never
+        // below PROBATION_SIGMA_MIN, so that it keeps giving the own fit readings to find the
+        // peak by; nothing is latched, and it is this tick's only.
+        let s = match (probe, slot) {
+            (Some(at), Some((_, sl))) if shared_for_slot.is_none() => {
+                let d = (at[0] - pos[0]).hypot(at[1] - pos[1]);
+                let slot_d = (sl[0] - at[0]).hypot(sl[1] - at[1]);
+                shrink((d - slot_d).abs(), self.reach, SETTLE_DEAD_M)
+                    .max(PROBATION_SIGMA_MIN)
+                    .min(self.sigma)
+            }
+            _ => self.sigma,
+        };
 
         // The ESC loop.
         let (v, omega) = match self.nu {
