@@ -101,6 +101,10 @@ pub const LONELY_S: f64 = 1.0;
 /// estimate on probation ([`NmSsc::probation`]).
 pub const PROBATION_SIGMA_MIN: f64 = 0.3;
 
+/// How long (seconds) a robot's pull heads for one neighbour's estimate on probation without
+/// a peak of its own before it gives up on that neighbour ([`NmSsc::probation`]).
+pub const PROBATION_S: f64 = 5.0;
+
 /// A robot with no slot takes the way round an obstacle its own slope leads into only once
 /// it is this close (metres) to one, and keeps to it while the slope still leads into it.
 /// Acting wherever the line up the slope was blocked, the rule cost `paper-7` 1.00 → 0.97
@@ -187,6 +191,8 @@ pub struct NmSsc {
     history: [[f64; 5]; HISTORY],
     /// The neighbour whose estimate the pull heads for on probation, if any.
     probe: Option<u32>,
+    /// The tick the probe of `probe` began.
+    probe_since: u64,
     /// Neighbours whose estimate the own track once proved downhill: never probed again.
     distrusted: Vec<bool>,
 }
@@ -241,6 +247,7 @@ impl NmSsc {
             heard_tick: 0,
             history: [[f64::NAN; 5]; HISTORY],
             probe: None,
+            probe_since: 0,
             distrusted: vec![false; MAX_ROBOTS],
         }
     }
@@ -427,6 +434,7 @@ impl NmSsc {
     fn probation(
         &mut self,
         tick: u64,
+        dt_s: f64,
         pos: [f64; 2],
         may: bool,
         neighbours: &[Neighbour],
@@ -451,12 +459,17 @@ impl NmSsc {
                 .find(|nb| !self.distrusted.get(nb.id as usize).copied().unwrap_or(true))
         })?;
         let (id, at) = (nb.id, nb.estimate?);
+        if self.probe != Some(id) {
+            self.probe_since = tick;
+        }
+        // A term: led for PROBATION_S without a peak of its own, the robot gives up on it.
+        let expired = (tick.saturating_sub(self.probe_since) as f64) * dt_s > PROBATION_S;
         let d = [at[0] - pos[0], at[1] - pos[1]];
         let r = d[0].hypot(d[1]);
         let downhill = own_track(&self.history, tick).is_some_and(|t| {
             t.slope < -TRACK_Z * t.se && t.dir[0] * d[0] + t.dir[1] * d[1] > FRAC_1_SQRT_2 * r
         });
-        if downhill {
+        if downhill || expired {
             if let Some(d) = self.distrusted.get_mut(id as usize) {
                 *d = true;
             }
@@ -651,6 +664,7 @@ impl Controller for NmSsc {
         // its own fit finds a peak there.
         let probe = self.probation(
             sense.tick,
+            sense.dt_s,
             pos,
             shared_for_slot.is_none() && peak.is_none() && !lonely,
             neighbours,
@@ -1300,7 +1314,8 @@ mod tests {
     /// The pull on probation: with fewer than 2F + 1 neighbours heard and nothing of its own,
     /// the robot heads for a neighbour's estimate; where its own track heads that way and its
     /// readings fall, that neighbour is never probed again and the next one is; a flat track
-    /// proves nothing; 2F + 1 neighbours heard, or a robot that may not probe, probes nothing.
+    /// proves nothing, and a probe ends for good after PROBATION_S; 2F + 1 neighbours heard, or
+    /// a robot that may not probe, probes nothing.
     #[test]
     fn a_robot_that_cannot_join_probes_a_neighbours_estimate_and_drops_one_its_track_finds_downhill(
     ) {
@@ -1331,27 +1346,47 @@ mod tests {
         };
         // A flat track proves nothing: the first neighbour's estimate, east, is probed.
         let pos = drive(&mut c, 100, &|_| 1.0);
-        assert_eq!(c.probation(100, pos, true, &nbs), Some([2.0, 0.0]));
+        assert_eq!(c.probation(100, 0.01, pos, true, &nbs), Some([2.0, 0.0]));
         // Readings falling 2 per metre as it drives east, towards that estimate: dropped.
         let pos = drive(&mut c, 101, &|x| 1.0 - 2.0 * x);
-        assert_eq!(c.probation(101, pos, true, &nbs), None);
+        assert_eq!(c.probation(101, 0.01, pos, true, &nbs), None);
         // The next tick the other neighbour's (west, behind the track, so not tested by it).
         let pos = drive(&mut c, 102, &|x| 1.0 - 2.0 * x);
-        assert_eq!(c.probation(102, pos, true, &nbs), Some([-2.0, 0.0]));
+        assert_eq!(c.probation(102, 0.01, pos, true, &nbs), Some([-2.0, 0.0]));
         // The first is never probed again, however its readings look.
         let lone = [east];
         c.readings(103, [0.0, 0.0, 0.0], 1.0, &lone);
-        assert_eq!(c.probation(103, [0.0, 0.0], true, &lone), None);
+        assert_eq!(c.probation(103, 0.01, [0.0, 0.0], true, &lone), None);
+        // The second is followed for PROBATION_S, and not a tick beyond.
+        let last = 102 + (PROBATION_S / 0.01).round() as u64;
+        for tick in [last, last + 1] {
+            let later = [Neighbour { tick, ..west }];
+            let pos = drive(&mut c, tick, &|_| 1.0);
+            let want = (tick == last).then_some([-2.0, 0.0]);
+            assert_eq!(
+                c.probation(tick, 0.01, pos, true, &later),
+                want,
+                "tick {tick}"
+            );
+        }
+        let later = [Neighbour {
+            tick: last + 2,
+            ..west
+        }];
+        assert_eq!(c.probation(last + 2, 0.01, [0.0, 0.0], true, &later), None);
         // Rising readings towards the estimate keep it.
         let mut fresh = NmSsc::new(&p);
         let pos = drive(&mut fresh, 100, &|x| 1.0 + 2.0 * x);
-        assert_eq!(fresh.probation(100, pos, true, &nbs), Some([2.0, 0.0]));
+        assert_eq!(
+            fresh.probation(100, 0.01, pos, true, &nbs),
+            Some([2.0, 0.0])
+        );
         // A robot that may not probe (it has an estimate or a peak of its own, or is lonely).
-        assert_eq!(fresh.probation(100, pos, false, &nbs), None);
+        assert_eq!(fresh.probation(100, 0.01, pos, false, &nbs), None);
         // 2F + 1 = 3 neighbours heard: W-MSR can give it a value, so no probation.
         let three = [east, west, at(3, [0.0, 0.3], None)];
         fresh.readings(101, [pos[0], pos[1], 0.0], 1.0, &three);
-        assert_eq!(fresh.probation(101, pos, true, &three), None);
+        assert_eq!(fresh.probation(101, 0.01, pos, true, &three), None);
     }
 
     #[test]
