@@ -34,7 +34,10 @@
 //!    climbs the team's slope with it ([`NmSsc::gather`]). A robot with no slot whose own
 //!    fit's slope leads into an obstacle takes the way round it instead of the ESC climb, as
 //!    gradient's lone robot does; a robot that has heard nobody for [`LONELY_S`] and has no
-//!    peak of its own takes no slot from the estimate it holds and dithers at full size.
+//!    peak of its own takes no slot from the estimate it holds and dithers at full size. A
+//!    robot that hears fewer than 2F + 1, so that W-MSR can never give it a value, with no
+//!    estimate and no peak, is pulled to a neighbour's estimate on probation, which it tests
+//!    with its own readings and does not report ([`NmSsc::probation`]).
 //! 4. The sum passes the safety filter ([`SafetyFilter`]) before it becomes (v, ω).
 
 use std::f64::consts::FRAC_1_SQRT_2;
@@ -193,7 +196,8 @@ pub struct NmSsc {
     probe: Option<u32>,
     /// The tick the probe of `probe` began.
     probe_since: u64,
-    /// Neighbours whose estimate the own track once proved downhill: never probed again.
+    /// Neighbours whose estimate the own track once proved downhill, or whose probe ran its
+    /// term: never probed again.
     distrusted: Vec<bool>,
 }
 
@@ -430,7 +434,8 @@ impl NmSsc {
     /// lead the robot, and the robot's own readings test where it is led: where its track of
     /// the last [`HISTORY`] ticks heads towards the estimate (within 45°) and its readings fall
     /// along it by more than [`TRACK_Z`] standard errors, the estimate lies downhill, and the
-    /// neighbour that reports it is never probed again.
+    /// neighbour that reports it is never probed again; nor is one that has led the robot for
+    /// [`PROBATION_S`] (the robot has no peak yet, or it would not probe).
     fn probation(
         &mut self,
         tick: u64,
@@ -660,7 +665,7 @@ impl Controller for NmSsc {
         // Too few neighbours for W-MSR ever to give the robot a value (fewer than 2F + 1
         // heard, so never 2F + 1 estimates), no estimate and no peak of its own: the pull
         // heads for a neighbour's estimate on probation ([`NmSsc::probation`]), which the
-        // robot neither reports nor settles on; it dithers at full size on the way, until
+        // robot neither reports nor settles on; it keeps dithering on the way (below), until
         // its own fit finds a peak there.
         let probe = self.probation(
             sense.tick,
@@ -706,11 +711,11 @@ impl Controller for NmSsc {
                 }
             }
         }
-        // On probation the dither shrinks as it would round a share of the estimate, but never
-        // below PROBATION_SIGMA_MIN, so that it keeps giving the own fit readings to find the
-        // peak by; nothing is latched, and it is this tick's only.
+        // On probation the dither shrinks as it would round a share of the estimate, but not
+        // below PROBATION_SIGMA_MIN (nor above the σ it holds), so that it keeps giving the own
+        // fit readings to find the peak by; nothing is latched, and it is this tick's only.
         let s = match (probe, slot) {
-            (Some(at), Some((_, sl))) if shared_for_slot.is_none() => {
+            (Some(at), Some((_, sl))) => {
                 let d = (at[0] - pos[0]).hypot(at[1] - pos[1]);
                 let slot_d = (sl[0] - at[0]).hypot(sl[1] - at[1]);
                 shrink((d - slot_d).abs(), self.reach, SETTLE_DEAD_M)
