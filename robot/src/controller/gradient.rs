@@ -1848,6 +1848,35 @@ pub fn own_track(history: &[[f64; 5]], tick: u64) -> Option<Track> {
     (slope.is_finite() && se.is_finite()).then_some(Track { dir, slope, se })
 }
 
+/// A robot's own readings of the last [`HISTORY`] ticks, each [tick, x, y, reading, heading],
+/// in a ring indexed by tick: what [`own_track`] reads.
+#[derive(Clone, Debug)]
+pub struct OwnHistory([[f64; 5]; HISTORY]);
+
+impl Default for OwnHistory {
+    fn default() -> Self {
+        Self([[f64::NAN; 5]; HISTORY])
+    }
+}
+
+impl OwnHistory {
+    /// Keeps the reading `j` of tick `tick`, taken at `pos` with heading `heading`.
+    pub fn record(&mut self, tick: u64, pos: [f64; 2], j: f64, heading: f64) {
+        self.0[(tick % HISTORY as u64) as usize] = [tick as f64, pos[0], pos[1], j, heading];
+    }
+
+    /// The entry of tick `tick`, if it is still kept.
+    pub fn at(&self, tick: u64) -> Option<[f64; 5]> {
+        let h = self.0[(tick % HISTORY as u64) as usize];
+        (h[0] == tick as f64).then_some(h)
+    }
+
+    /// [`own_track`] of the ticks up to `tick`.
+    pub fn track(&self, tick: u64) -> Option<Track> {
+        own_track(&self.0, tick)
+    }
+}
+
 /// Clamps the length of `u` to `limit`.
 pub fn clamp_norm(u: [f64; 2], limit: f64) -> [f64; 2] {
     let n = u[0].hypot(u[1]);
@@ -1896,7 +1925,7 @@ pub struct Gradient {
     scratch: Vec<f64>,
     pairs: Vec<[f64; 2]>,
     noise: NoiseLevel,
-    history: [[f64; 5]; HISTORY],
+    history: OwnHistory,
     fresh: Fresh,
     strikes: Strikes,
     last_v: f64,
@@ -1938,7 +1967,7 @@ impl Gradient {
             scratch: Vec::with_capacity(MAX_ROBOTS + 1),
             pairs: Vec::with_capacity(MAX_ROBOTS + 1),
             noise: NoiseLevel::default(),
-            history: [[f64::NAN; 5]; HISTORY],
+            history: OwnHistory::default(),
             fresh: Fresh::default(),
             strikes: Strikes::default(),
             last_v: 0.0,
@@ -2018,8 +2047,7 @@ impl Controller for Gradient {
             ..*sense
         };
         let esc = self.esc.step(&esc_sense, neighbours, clock);
-        self.history[(sense.tick % HISTORY as u64) as usize] =
-            [sense.tick as f64, pos[0], pos[1], j, sense.pose[2]];
+        self.history.record(sense.tick, pos, j, sense.pose[2]);
 
         // This tick's readings: the neighbours' of their (newest) tick, and our own of the
         // same tick where we still have it, so the readings are simultaneous.
@@ -2035,12 +2063,10 @@ impl Controller for Gradient {
             .map(|nb| nb.tick)
             .max()
             .unwrap_or(sense.tick);
-        let own = self.history[(newest % HISTORY as u64) as usize];
-        let own = if own[0] == newest as f64 {
-            own
-        } else {
-            [0.0, pos[0], pos[1], j, sense.pose[2]]
-        };
+        let own = self
+            .history
+            .at(newest)
+            .unwrap_or([0.0, pos[0], pos[1], j, sense.pose[2]]);
         self.pts.push([own[1], own[2], own[3]]);
         self.keep.push(true);
         self.ticks.push(sense.tick);
@@ -2089,7 +2115,7 @@ impl Controller for Gradient {
         // docs/results.md). Uncorrected readings have nothing to drop.
         // The own track is computed at most once a tick: this guard and the ascent ask for it.
         let track_cell = std::cell::OnceCell::new();
-        let own = || *track_cell.get_or_init(|| own_track(&self.history, sense.tick));
+        let own = || *track_cell.get_or_init(|| self.history.track(sense.tick));
         let track = corrected.then(own).flatten();
         if let Some(track) = track {
             let corrected = fit_plane(&self.corrected, &self.keep);

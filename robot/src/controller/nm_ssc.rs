@@ -48,8 +48,8 @@ use super::esc::phase;
 use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
-    clamp_norm, deadband, fit_plane, lone_climb_round, min_eigen_2x2, own_track, trim, Formation,
-    Fresh, NoiseLevel, Plane, QuadFit, DEADBAND_M, HISTORY, MISFIT_RATIO, OWN, TRACK_Z,
+    clamp_norm, deadband, fit_plane, lone_climb_round, min_eigen_2x2, trim, Formation, Fresh,
+    NoiseLevel, OwnHistory, Plane, QuadFit, DEADBAND_M, MISFIT_RATIO, OWN, TRACK_Z,
 };
 use super::route::Route;
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
@@ -189,9 +189,8 @@ pub struct NmSsc {
     dedup: Dedup,
     route: Route,
     heard_tick: u64,
-    /// The own readings of the last [`HISTORY`] ticks ([tick, x, y, reading, heading]), for
-    /// [`own_track`].
-    history: [[f64; 5]; HISTORY],
+    /// The own readings of the last ticks, for the own track ([`OwnHistory::track`]).
+    history: OwnHistory,
     /// The neighbour whose estimate the pull heads for on probation, if any.
     probe: Option<u32>,
     /// The tick the probe of `probe` began.
@@ -249,7 +248,7 @@ impl NmSsc {
             dedup: Dedup::default(),
             route,
             heard_tick: 0,
-            history: [[f64::NAN; 5]; HISTORY],
+            history: OwnHistory::default(),
             probe: None,
             probe_since: 0,
             distrusted: vec![false; MAX_ROBOTS],
@@ -431,8 +430,8 @@ impl NmSsc {
     /// estimate of the neighbour it probed last tick while that one still reports one, else of
     /// the first fresh neighbour that reports one and is not distrusted. A liar's estimate
     /// cannot move the robot's own (it reports none, and W-MSR never takes it); it can only
-    /// lead the robot, and the robot's own readings test where it is led: where its track of
-    /// the last [`HISTORY`] ticks heads towards the estimate (within 45°) and its readings fall
+    /// lead the robot, and the robot's own readings test where it is led: where its own track
+    /// ([`OwnHistory::track`]) heads towards the estimate (within 45°) and its readings fall
     /// along it by more than [`TRACK_Z`] standard errors, the estimate lies downhill, and the
     /// neighbour that reports it is never probed again; nor is one that has led the robot for
     /// [`PROBATION_S`] (the robot has no peak yet, or it would not probe).
@@ -471,7 +470,7 @@ impl NmSsc {
         let expired = (tick.saturating_sub(self.probe_since) as f64) * dt_s > PROBATION_S;
         let d = [at[0] - pos[0], at[1] - pos[1]];
         let r = d[0].hypot(d[1]);
-        let downhill = own_track(&self.history, tick).is_some_and(|t| {
+        let downhill = self.history.track(tick).is_some_and(|t| {
             t.slope < -TRACK_Z * t.se && t.dir[0] * d[0] + t.dir[1] * d[1] > FRAC_1_SQRT_2 * r
         });
         if downhill || expired {
@@ -587,8 +586,7 @@ impl Controller for NmSsc {
         // is well beyond what sensor offsets and noise explain, the own readings were taken
         // where the field is shaped otherwise ([`QuadFit::misfit`]).
         self.noise.add(j, sense.dt_s);
-        self.history[(sense.tick % HISTORY as u64) as usize] =
-            [sense.tick as f64, pos[0], pos[1], j, sense.pose[2]];
+        self.history.record(sense.tick, pos, j, sense.pose[2]);
         self.readings(sense.tick, sense.pose, j, neighbours);
         let rr = self.noise.std().and_then(|sd| {
             self.fit
@@ -688,11 +686,14 @@ impl Controller for NmSsc {
         // readings) leaves a wrong estimate to that test; its own fit, from a robot that
         // barely moves in its slot, does not unsettle it.
         let team_checks = self.settled && self.slope_testable();
+        // How much farther a peak at `at` lies than the slot lies from the estimate it is round.
+        let beyond_slot = |at: [f64; 2]| {
+            let d = (at[0] - pos[0]).hypot(at[1] - pos[1]);
+            d - slot.map_or(0.0, |(x, sl)| (sl[0] - x[0]).hypot(sl[1] - x[1]))
+        };
         if let Some(at) = peak.map(|p| p.at).or(shared_for_slot) {
             // The Newton step of the model from here, |H⁻¹ ĝ|: the distance to its peak.
-            let d = (at[0] - pos[0]).hypot(at[1] - pos[1]);
-            let slot_d = slot.map_or(0.0, |(x, sl)| (sl[0] - x[0]).hypot(sl[1] - x[1]));
-            let excess = d - slot_d;
+            let excess = beyond_slot(at);
             if !self.settled || (excess > UNSETTLE_M && !(peak.is_some() && team_checks)) {
                 self.sigma = shrink(excess.abs(), self.reach, SETTLE_DEAD_M);
                 self.settled = self.sigma == 0.0;
@@ -702,9 +703,7 @@ impl Controller for NmSsc {
             // Settled on the team's estimate while the own model, not yet sure where, puts the
             // peak well beyond the slot even allowing for that doubt: dither again.
             if let Some(c) = self.fit.candidate() {
-                let d = (c.at[0] - pos[0]).hypot(c.at[1] - pos[1]);
-                let slot_d = slot.map_or(0.0, |(x, sl)| (sl[0] - x[0]).hypot(sl[1] - x[1]));
-                let excess = d - slot_d;
+                let excess = beyond_slot(c.at);
                 if excess - UNSETTLE_Z * c.std_m > UNSETTLE_M {
                     self.sigma = shrink(excess, self.reach, SETTLE_DEAD_M);
                     self.settled = self.sigma == 0.0;
@@ -714,16 +713,11 @@ impl Controller for NmSsc {
         // On probation the dither shrinks as it would round a share of the estimate, but not
         // below PROBATION_SIGMA_MIN (nor above the σ it holds), so that it keeps giving the own
         // fit readings to find the peak by; nothing is latched, and it is this tick's only.
-        let s = match (probe, slot) {
-            (Some(at), Some((_, sl))) => {
-                let d = (at[0] - pos[0]).hypot(at[1] - pos[1]);
-                let slot_d = (sl[0] - at[0]).hypot(sl[1] - at[1]);
-                shrink((d - slot_d).abs(), self.reach, SETTLE_DEAD_M)
-                    .max(PROBATION_SIGMA_MIN)
-                    .min(self.sigma)
-            }
-            _ => self.sigma,
-        };
+        let s = probe.map_or(self.sigma, |at| {
+            shrink(beyond_slot(at).abs(), self.reach, SETTLE_DEAD_M)
+                .max(PROBATION_SIGMA_MIN)
+                .min(self.sigma)
+        });
 
         // The ESC loop.
         let (v, omega) = match self.nu {
@@ -806,6 +800,7 @@ impl Controller for NmSsc {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::controller::gradient::HISTORY;
     use crate::controller::FixedClock;
     use ipc_types::scenario::{ControllerCfg, ControllerKind};
 
@@ -1342,8 +1337,7 @@ mod tests {
                 let t = tick - (HISTORY as u64 - 1) + k;
                 let x = 0.01 * k as f64;
                 let wiggle = if k % 2 == 0 { 0.01 } else { -0.01 };
-                c.history[(t % HISTORY as u64) as usize] =
-                    [t as f64, x, 0.0, light(x) + wiggle, 0.0];
+                c.history.record(t, [x, 0.0], light(x) + wiggle, 0.0);
             }
             let pos = [0.01 * (HISTORY - 1) as f64, 0.0];
             c.readings(tick, [pos[0], pos[1], 0.0], light(pos[0]), &nbs);
