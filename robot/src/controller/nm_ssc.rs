@@ -105,7 +105,8 @@ pub const LONELY_S: f64 = 1.0;
 pub const PROBATION_SIGMA_MIN: f64 = 0.3;
 
 /// How long (seconds) a robot's pull heads for one neighbour's estimate on probation without
-/// a peak of its own before it gives up on that neighbour ([`NmSsc::probation`]).
+/// a peak of its own before it gives up on that neighbour for as long again
+/// ([`NmSsc::probation`]).
 pub const PROBATION_S: f64 = 5.0;
 
 /// A robot with no slot takes the way round an obstacle its own slope leads into only once
@@ -195,9 +196,10 @@ pub struct NmSsc {
     probe: Option<u32>,
     /// The tick the probe of `probe` began.
     probe_since: u64,
-    /// Neighbours whose estimate the own track once proved downhill, or whose probe ran its
-    /// term: never probed again.
+    /// Neighbours whose estimate the own track once proved downhill: never probed again.
     distrusted: Vec<bool>,
+    /// The tick from which a neighbour whose probe ran its term may be probed again.
+    suspended_until: Vec<u64>,
 }
 
 impl NmSsc {
@@ -252,6 +254,7 @@ impl NmSsc {
             probe: None,
             probe_since: 0,
             distrusted: vec![false; MAX_ROBOTS],
+            suspended_until: vec![0; MAX_ROBOTS],
         }
     }
 
@@ -433,8 +436,13 @@ impl NmSsc {
     /// lead the robot, and the robot's own readings test where it is led: where its own track
     /// ([`OwnHistory::track`]) heads towards the estimate (within 45°) and its readings fall
     /// along it by more than [`TRACK_Z`] standard errors, the estimate lies downhill, and the
-    /// neighbour that reports it is never probed again; nor is one that has led the robot for
-    /// [`PROBATION_S`] (the robot has no peak yet, or it would not probe).
+    /// neighbour that reports it is never probed again. The track judges only an estimate
+    /// beyond the formation round it ([`Formation::outer_radius`] of the team): within that
+    /// disc the robot stands where a slot of the formation may lie, the peak may lie between
+    /// it and the estimate, and readings that fall towards the estimate say nothing of it.
+    /// A neighbour that has led the robot for [`PROBATION_S`] (the robot has no peak yet, or
+    /// it would not probe) has shown nothing against its estimate, only that the robot did not
+    /// find a peak of its own there: it is not probed for as long again, and then may be.
     fn probation(
         &mut self,
         tick: u64,
@@ -457,10 +465,11 @@ impl NmSsc {
             .probe
             .and_then(|id| neighbours.iter().filter(reports).find(|nb| nb.id == id));
         let nb = kept.or_else(|| {
-            neighbours
-                .iter()
-                .filter(reports)
-                .find(|nb| !self.distrusted.get(nb.id as usize).copied().unwrap_or(true))
+            neighbours.iter().filter(reports).find(|nb| {
+                let id = nb.id as usize;
+                !self.distrusted.get(id).copied().unwrap_or(true)
+                    && self.suspended_until.get(id).is_some_and(|&t| tick >= t)
+            })
         })?;
         let (id, at) = (nb.id, nb.estimate?);
         if self.probe != Some(id) {
@@ -470,13 +479,20 @@ impl NmSsc {
         let expired = (tick.saturating_sub(self.probe_since) as f64) * dt_s > PROBATION_S;
         let d = [at[0] - pos[0], at[1] - pos[1]];
         let r = d[0].hypot(d[1]);
-        let downhill = self.history.track(tick).is_some_and(|t| {
-            t.slope < -TRACK_Z * t.se && t.dir[0] * d[0] + t.dir[1] * d[1] > FRAC_1_SQRT_2 * r
-        });
-        if downhill || expired {
+        let downhill = r > self.formation.outer_radius(self.robots)
+            && self.history.track(tick).is_some_and(|t| {
+                t.slope < -TRACK_Z * t.se && t.dir[0] * d[0] + t.dir[1] * d[1] > FRAC_1_SQRT_2 * r
+            });
+        if downhill {
             if let Some(d) = self.distrusted.get_mut(id as usize) {
                 *d = true;
             }
+        } else if expired {
+            if let Some(t) = self.suspended_until.get_mut(id as usize) {
+                *t = tick + (PROBATION_S / dt_s) as u64;
+            }
+        }
+        if downhill || expired {
             self.probe = None;
             return None;
         }
@@ -1373,6 +1389,39 @@ mod tests {
             ..west
         }];
         assert_eq!(c.probation(last + 2, 0.01, [0.0, 0.0], true, &later), None);
+        // A term run out is a pause, not a verdict: PROBATION_S after it, and not a tick
+        // before, the second is probed again.
+        let again = last + 1 + (PROBATION_S / 0.01) as u64;
+        for tick in [again - 1, again] {
+            let later = [Neighbour { tick, ..west }];
+            c.readings(tick, [0.0, 0.0, 0.0], 1.0, &later);
+            let want = (tick == again).then_some([-2.0, 0.0]);
+            assert_eq!(
+                c.probation(tick, 0.01, [0.0, 0.0], true, &later),
+                want,
+                "tick {tick}"
+            );
+        }
+        // Falling readings towards an estimate within the formation's disc round it prove
+        // nothing: the peak may lie between the robot and the estimate.
+        let mut near = NmSsc::new(&p);
+        let close = [at(1, [0.3, 0.0], Some([0.25, 0.0])), west];
+        let r = 0.25 - 0.01 * (HISTORY - 1) as f64;
+        assert!(r < near.formation.outer_radius(p.robots as usize));
+        for h in 0..HISTORY as u64 {
+            near.history
+                .record(85 + h, [0.01 * h as f64, 0.0], 1.0 - 0.02 * h as f64, 0.0);
+        }
+        let pos = [0.01 * (HISTORY - 1) as f64, 0.0];
+        near.readings(100, [pos[0], pos[1], 0.0], 0.7, &close);
+        assert!(near
+            .history
+            .track(100)
+            .is_some_and(|t| t.slope < -TRACK_Z * t.se));
+        assert_eq!(
+            near.probation(100, 0.01, pos, true, &close),
+            Some([0.25, 0.0])
+        );
         // Rising readings towards the estimate keep it.
         let mut fresh = NmSsc::new(&p);
         let pos = drive(&mut fresh, 100, &|x| 1.0 + 2.0 * x);
