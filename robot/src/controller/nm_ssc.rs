@@ -431,15 +431,16 @@ impl NmSsc {
     /// The estimate the pull heads for on probation this tick, where the robot `may` probe
     /// and hears fewer than 2F + 1 neighbours (this tick's [`readings`](Self::readings)): the
     /// estimate of the neighbour it probed last tick while that one still reports one, else of
-    /// the first fresh neighbour that reports one and is not distrusted. A liar's estimate
-    /// cannot move the robot's own (it reports none, and W-MSR never takes it); it can only
-    /// lead the robot, and the robot's own readings test where it is led: where its own track
-    /// ([`OwnHistory::track`]) heads towards the estimate (within 45°) and its readings fall
-    /// along it by more than [`TRACK_Z`] standard errors, the estimate lies downhill, and the
-    /// neighbour that reports it is never probed again. The track judges only an estimate
-    /// beyond the formation round it ([`Formation::outer_radius`] of the team): within that
-    /// disc the robot stands where a slot of the formation may lie, the peak may lie between
-    /// it and the estimate, and readings that fall towards the estimate say nothing of it.
+    /// the first fresh neighbour that reports one and is neither distrusted nor paused. A
+    /// liar's estimate cannot move the robot's own (it reports none, and W-MSR never takes
+    /// it); it can only lead the robot, and the robot's own readings test where it is led:
+    /// where its own track ([`OwnHistory::track`]) heads towards the estimate (within 45°)
+    /// and its readings fall along it by more than [`TRACK_Z`] standard errors, the estimate
+    /// lies downhill, and the neighbour that reports it is never probed again. The track
+    /// judges only an estimate beyond the formation round it ([`Formation::outer_radius`] of
+    /// the team): within that disc the robot stands where a slot of the formation may lie,
+    /// the peak may lie between it and the estimate, and readings that fall towards the
+    /// estimate say nothing of it.
     /// A neighbour that has led the robot for [`PROBATION_S`] (the robot has no peak yet, or
     /// it would not probe) has shown nothing against its estimate, only that the robot did not
     /// find a peak of its own there: it is not probed for as long again, and then may be.
