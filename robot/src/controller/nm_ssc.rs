@@ -196,10 +196,9 @@ pub struct NmSsc {
     probe: Option<u32>,
     /// The tick the probe of `probe` began.
     probe_since: u64,
-    /// Neighbours whose estimate the own track once proved downhill: never probed again.
-    distrusted: Vec<bool>,
-    /// The tick from which a neighbour whose probe ran its term may be probed again.
-    suspended_until: Vec<u64>,
+    /// The tick from which each neighbour may be probed: after a pause where its probe ran its
+    /// term, never (`u64::MAX`) where the own track proved its estimate downhill.
+    probe_from: Vec<u64>,
 }
 
 impl NmSsc {
@@ -253,8 +252,7 @@ impl NmSsc {
             history: OwnHistory::default(),
             probe: None,
             probe_since: 0,
-            distrusted: vec![false; MAX_ROBOTS],
-            suspended_until: vec![0; MAX_ROBOTS],
+            probe_from: vec![0; MAX_ROBOTS],
         }
     }
 
@@ -467,9 +465,9 @@ impl NmSsc {
             .and_then(|id| neighbours.iter().filter(reports).find(|nb| nb.id == id));
         let nb = kept.or_else(|| {
             neighbours.iter().filter(reports).find(|nb| {
-                let id = nb.id as usize;
-                !self.distrusted.get(id).copied().unwrap_or(true)
-                    && self.suspended_until.get(id).is_some_and(|&t| tick >= t)
+                self.probe_from
+                    .get(nb.id as usize)
+                    .is_some_and(|&t| tick >= t)
             })
         })?;
         let (id, at) = (nb.id, nb.estimate?);
@@ -484,16 +482,14 @@ impl NmSsc {
             && self.history.track(tick).is_some_and(|t| {
                 t.slope < -TRACK_Z * t.se && t.dir[0] * d[0] + t.dir[1] * d[1] > FRAC_1_SQRT_2 * r
             });
-        if downhill {
-            if let Some(d) = self.distrusted.get_mut(id as usize) {
-                *d = true;
-            }
-        } else if expired {
-            if let Some(t) = self.suspended_until.get_mut(id as usize) {
-                *t = tick + (PROBATION_S / dt_s) as u64;
-            }
-        }
         if downhill || expired {
+            if let Some(t) = self.probe_from.get_mut(id as usize) {
+                *t = if downhill {
+                    u64::MAX
+                } else {
+                    tick + (PROBATION_S / dt_s) as u64
+                };
+            }
             self.probe = None;
             return None;
         }
@@ -1407,14 +1403,8 @@ mod tests {
         // nothing: the peak may lie between the robot and the estimate.
         let mut near = NmSsc::new(&p);
         let close = [at(1, [0.3, 0.0], Some([0.25, 0.0])), west];
-        let r = 0.25 - 0.01 * (HISTORY - 1) as f64;
-        assert!(r < near.formation.outer_radius(p.robots as usize));
-        for h in 0..HISTORY as u64 {
-            near.history
-                .record(85 + h, [0.01 * h as f64, 0.0], 1.0 - 0.02 * h as f64, 0.0);
-        }
-        let pos = [0.01 * (HISTORY - 1) as f64, 0.0];
-        near.readings(100, [pos[0], pos[1], 0.0], 0.7, &close);
+        let pos = drive(&mut near, 100, &|x| 1.0 - 2.0 * x);
+        assert!(0.25 - pos[0] < near.formation.outer_radius(p.robots as usize));
         assert!(near
             .history
             .track(100)
