@@ -22,7 +22,9 @@
 //!    ξ = J − ν is the ESC's; the same J goes into the fit and the beacon.
 //! 3. Each robot fits an isotropic quadratic (with a heading term for the detector's
 //!    baseline) to its own readings along its own path ([`QuadFit`], forgetting with travel
-//!    over `fit_memory_m`); the fit's well-determined peak, where the full quadratic places it
+//!    over `fit_memory_m`), twice: to J as it is, and to J in the form a point lamp makes a
+//!    quadratic ([`lamp_form`]), and takes the fit of the two whose residuals are the smaller
+//!    ([`FitShape`]); the fit's well-determined peak, where the full quadratic places it
 //!    too ([`QuadFit::peak_of_any_shape`]), is its own source estimate. Its
 //!    share of the team estimate follows W-MSR over the neighbours' reported shares, pulled
 //!    towards its own estimate with time constant `estimate_tau_s`, less for a vaguer fit
@@ -64,6 +66,68 @@ pub fn shrink(excess: f64, reach: f64, dead: f64) -> f64 {
         return 1.0;
     }
     ((excess - dead) / reach.max(1e-9)).clamp(0.0, 1.0)
+}
+
+/// The reading at which [`lamp_form`] has slope 1: readings near it keep their scale.
+pub const LAMP_J0: f64 = 10.0;
+
+/// Readings below this are taken as this in [`lamp_form`] (J^(−2/3) has no floor at 0).
+pub const LAMP_FLOOR: f64 = 0.05;
+
+/// The fit of the other form replaces the one in use once its residual variance (per degree
+/// of freedom, in the units of J) is below this share of the one in use's.
+pub const SHAPE_SWITCH_RATIO: f64 = 0.7;
+
+/// A reading J in the form a point lamp makes an exact quadratic: by the cosine law
+/// S = I·h0 / (d² + h0²)^(3/2), so S^(−2/3) = (d² + h0²) / (I·h0)^(2/3), a paraboloid in the
+/// position, with its peak at the lamp. The map is −(3/2)·J0^(5/3)·J^(−2/3), increasing in J
+/// (so the peak stays the peak) and of slope 1 at J = [`LAMP_J0`]. A quadratic fitted to raw
+/// readings cannot follow a lamp's steep top to the sensor's noise: its misfit makes the
+/// neighbours' readings "contradict" it and the fit is forgotten as fast as at full speed
+/// (docs/controllers.md §3 step 3, docs/results.md stop 34).
+pub fn lamp_form(j: f64) -> f64 {
+    -1.5 * LAMP_J0.powf(5.0 / 3.0) * j.max(LAMP_FLOOR).powf(-2.0 / 3.0)
+}
+
+/// The slope of [`lamp_form`] at `j`: (J0/J)^(5/3) (clamped as the form is). A noise σ in J
+/// is about σ times this in the lamp form.
+pub fn lamp_slope(j: f64) -> f64 {
+    (LAMP_J0 / j.max(LAMP_FLOOR)).powf(5.0 / 3.0)
+}
+
+/// Which form of the readings nm-ssc's fit in use holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FitShape {
+    /// J as it is: exact for a quadratic field.
+    Raw,
+    /// [`lamp_form`] of J: exact for a point lamp.
+    Lamp,
+}
+
+impl FitShape {
+    /// A reading in this form.
+    fn form(self, j: f64) -> f64 {
+        match self {
+            FitShape::Raw => j,
+            FitShape::Lamp => lamp_form(j),
+        }
+    }
+
+    /// The other form.
+    fn other(self) -> FitShape {
+        match self {
+            FitShape::Raw => FitShape::Lamp,
+            FitShape::Lamp => FitShape::Raw,
+        }
+    }
+
+    /// A residual variance of a fit in this form, in the units of J, near reading `j`.
+    fn in_units_of_j(self, var: f64, j: f64) -> f64 {
+        match self {
+            FitShape::Raw => var,
+            FitShape::Lamp => var / lamp_slope(j).powi(2),
+        }
+    }
 }
 
 /// Within this distance (metres) of what its slot implies, the dither is off: the own fit's
@@ -168,7 +232,13 @@ pub struct NmSsc {
     reach: f64,
     formation: Formation,
     nu: Option<f64>,
+    /// The running fit in use, of the own readings in the form `shape`.
     fit: QuadFit,
+    /// The same readings in the other form (`shape.other()`), faded alike.
+    other_fit: QuadFit,
+    shape: FitShape,
+    /// This tick's readings (`pts`) in the form `shape`, where that is not the raw one.
+    pts_shaped: Vec<[f64; 3]>,
     shared: SharedEstimate,
     filter: SafetyFilter,
     sigma: f64,
@@ -230,6 +300,9 @@ impl NmSsc {
             formation: Formation::new(filter.crowd_spacing()),
             nu: None,
             fit: QuadFit::default(),
+            other_fit: QuadFit::default(),
+            shape: FitShape::Raw,
+            pts_shaped: Vec::with_capacity(MAX_ROBOTS + 1),
             shared: SharedEstimate::default()
                 .joining_on_agreement(p.cfg.join_agreement_m.unwrap_or(0.0)),
             filter,
@@ -265,6 +338,11 @@ impl NmSsc {
     /// fit's slope leads into instead of climbing straight.
     pub fn went_round(&self) -> bool {
         self.filter.is_steered_by_route()
+    }
+
+    /// The form of the readings the own running fit holds.
+    pub fn shape(&self) -> FitShape {
+        self.shape
     }
 
     /// The robot's own running fit of the field.
@@ -601,22 +679,54 @@ impl Controller for NmSsc {
         self.noise.add(j, sense.dt_s);
         self.history.record(sense.tick, pos, j, sense.pose[2]);
         self.readings(sense.tick, sense.pose, j, neighbours);
+        // In the form the fit holds: the readings, and the noise (σ times the form's slope).
+        let (pts, noise_scale) = match self.shape {
+            FitShape::Raw => (&self.pts, 1.0),
+            FitShape::Lamp => {
+                self.pts_shaped.clear();
+                self.pts_shaped
+                    .extend(self.pts.iter().map(|p| [p[0], p[1], lamp_form(p[2])]));
+                (&self.pts_shaped, lamp_slope(j))
+            }
+        };
         let rr = self.noise.std().and_then(|sd| {
-            self.fit
-                .misfit(&self.pts, &self.headings, &self.keep, sd, &mut self.scratch)
+            self.fit.misfit(
+                pts,
+                &self.headings,
+                &self.keep,
+                sd * noise_scale,
+                &mut self.scratch,
+            )
         });
         let contradicted = rr.is_some_and(|r| r > MISFIT_RATIO);
         // The local fit and the robot's own estimate: forget with travel (by the command, which
         // position noise does not blur) — and, where the team's readings contradict the fit, as
-        // fast as if the robot drove at full speed.
+        // fast as if the robot drove at full speed. Both forms alike.
         let moved = self.last_v.abs() * sense.dt_s
             + if contradicted {
                 self.v_max * sense.dt_s
             } else {
                 0.0
             };
-        self.fit.fade((-moved / self.fit_memory_m.max(1e-6)).exp());
-        self.fit.add(OWN, pos, sense.pose[2], j, 1.0);
+        let fade = (-moved / self.fit_memory_m.max(1e-6)).exp();
+        self.fit.fade(fade);
+        self.fit
+            .add(OWN, pos, sense.pose[2], self.shape.form(j), 1.0);
+        self.other_fit.fade(fade);
+        self.other_fit
+            .add(OWN, pos, sense.pose[2], self.shape.other().form(j), 1.0);
+        // The form whose fit leaves the smaller residuals, by a margin, is the one used.
+        let var =
+            |fit: &QuadFit, shape: FitShape| fit.residual_var().map(|v| shape.in_units_of_j(v, j));
+        if let (Some(now), Some(other)) = (
+            var(&self.fit, self.shape),
+            var(&self.other_fit, self.shape.other()),
+        ) {
+            if other < SHAPE_SWITCH_RATIO * now {
+                std::mem::swap(&mut self.fit, &mut self.other_fit);
+                self.shape = self.shape.other();
+            }
+        }
         // One robot's path seldom rejects an isotropic model even where the peak is elongated:
         // its own estimate needs the full quadratic to place the peak there too.
         let peak = self.fit.peak_of_any_shape();
@@ -1440,6 +1550,61 @@ mod tests {
 
     /// A lone robot on an exact quadratic: far away it dithers at full strength, at the source
     /// the dither has shrunk away and the robot stays put.
+    /// By the cosine law a lamp's readings are a paraboloid in [`lamp_form`]: the form less
+    /// its value at the foot of the lamp grows as d², with the slope the form's derivative.
+    #[test]
+    fn the_lamp_form_makes_a_lamps_readings_a_paraboloid() {
+        let (i, h) = (10.0, 0.8);
+        let s = |d: f64| i * h / (d * d + h * h).powf(1.5);
+        let top = lamp_form(s(0.0));
+        let per_d2: Vec<f64> = [0.1, 0.3, 0.7, 1.5, 3.0]
+            .iter()
+            .map(|&d| (lamp_form(s(d)) - top) / (d * d))
+            .collect();
+        for k in &per_d2 {
+            assert!((k / per_d2[0] - 1.0).abs() < 1e-9, "{per_d2:?}");
+        }
+        // The raw readings are not: the same ratio falls by half from 0.1 m to 0.7 m.
+        let raw = |d: f64| (s(d) - s(0.0)) / (d * d);
+        assert!(raw(0.7) / raw(0.1) < 0.6, "{}", raw(0.7) / raw(0.1));
+        assert_eq!(lamp_slope(LAMP_J0), 1.0);
+        for j in [0.5, 3.0, 10.0, 15.6] {
+            let e = 1e-6 * j;
+            let fd = (lamp_form(j + e) - lamp_form(j - e)) / (2.0 * e);
+            assert!((fd / lamp_slope(j) - 1.0).abs() < 1e-6, "{j}: {fd}");
+        }
+        // Below the floor the form is flat.
+        assert_eq!(lamp_form(-1.0), lamp_form(LAMP_FLOOR));
+    }
+
+    /// A lone robot under a lamp takes the lamp form for its fit and settles at the lamp's
+    /// foot; on a quadratic field (the test below) it keeps the raw readings.
+    #[test]
+    fn a_robot_under_a_lamp_fits_the_lamp_form_and_settles_at_its_foot() {
+        let mut c = NmSsc::new(&params(true));
+        let mut pose = [1.0, -0.8, 0.4];
+        let mut shapes = Vec::new();
+        let mut path = Vec::new();
+        for k in 0..3000u64 {
+            let t = k as f64 * 0.01;
+            let d2: f64 = pose[0] * pose[0] + pose[1] * pose[1];
+            let z = 10.0 * 0.8 / (d2 + 0.64).powf(1.5);
+            let out = c.step(&sense(k, pose, z + 2.0, 2.0), &[], &FixedClock(t));
+            shapes.push(c.shape());
+            pose = crate::controller::safety::advance(pose, out.v, out.omega, 0.01);
+            path.push(pose);
+        }
+        assert_eq!(shapes[0], FitShape::Raw);
+        let switched = shapes.iter().position(|&s| s == FitShape::Lamp);
+        assert!(switched.is_some(), "never took the lamp form");
+        assert!(shapes[switched.unwrap_or(0)..]
+            .iter()
+            .all(|&s| s == FitShape::Lamp));
+        for p in &path[2000..] {
+            assert!(p[0].hypot(p[1]) < 0.05, "{p:?}");
+        }
+    }
+
     #[test]
     fn the_dither_shrinks_near_the_source_and_the_robot_stops_there() {
         let p = params(true);
@@ -1457,6 +1622,8 @@ mod tests {
         }
         assert_eq!(sigmas[0], 1.0);
         assert!(sigmas[2999] < 0.05, "σ at the end {}", sigmas[2999]);
+        // A quadratic field: the raw readings are the exact form, and the fit keeps them.
+        assert_eq!(c.shape(), FitShape::Raw);
         let r = |p: &[f64; 3]| p[0].hypot(p[1]);
         for p in &path[2000..] {
             assert!(r(p) < 0.05, "{p:?}");
