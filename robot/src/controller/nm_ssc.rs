@@ -78,6 +78,11 @@ pub const LAMP_FLOOR: f64 = 0.05;
 /// of freedom, in the units of J) is below this share of the one in use's.
 pub const SHAPE_SWITCH_RATIO: f64 = 0.7;
 
+/// The lamp form is taken only where the own reading is at least this many times its noise
+/// σ: in the dark J^(−2/3) is mostly noise, and the floor, which flattens the noisiest
+/// readings, makes its fit look better than it is.
+pub const LAMP_MIN_SNR: f64 = 100.0;
+
 /// A reading J in the form a point lamp makes an exact quadratic: by the cosine law
 /// S = I·h0 / (d² + h0²)^(3/2), so S^(−2/3) = (d² + h0²) / (I·h0)^(2/3), a paraboloid in the
 /// position, with its peak at the lamp. The map is −(3/2)·J0^(5/3)·J^(−2/3), increasing in J
@@ -121,11 +126,12 @@ impl FitShape {
         }
     }
 
-    /// A residual variance of a fit in this form, in the units of J, near reading `j`.
-    fn in_units_of_j(self, var: f64, j: f64) -> f64 {
+    /// A residual variance of a fit in this form, in the units of J, for readings whose
+    /// [`lamp_slope`]s have the mean square `slope2`.
+    fn in_units_of_j(self, var: f64, slope2: f64) -> f64 {
         match self {
             FitShape::Raw => var,
-            FitShape::Lamp => var / lamp_slope(j).powi(2),
+            FitShape::Lamp => var / slope2,
         }
     }
 }
@@ -239,6 +245,10 @@ pub struct NmSsc {
     shape: FitShape,
     /// This tick's readings (`pts`) in the form `shape`, where that is not the raw one.
     pts_shaped: Vec<[f64; 3]>,
+    /// The own readings' squared [`lamp_slope`]s, summed with the fits' weights, and those
+    /// weights summed: their ratio is the mean square slope of the readings the fits hold.
+    slope2_sum: f64,
+    weight_sum: f64,
     shared: SharedEstimate,
     filter: SafetyFilter,
     sigma: f64,
@@ -303,6 +313,8 @@ impl NmSsc {
             other_fit: QuadFit::default(),
             shape: FitShape::Raw,
             pts_shaped: Vec::with_capacity(MAX_ROBOTS + 1),
+            slope2_sum: 0.0,
+            weight_sum: 0.0,
             shared: SharedEstimate::default()
                 .joining_on_agreement(p.cfg.join_agreement_m.unwrap_or(0.0)),
             filter,
@@ -715,14 +727,19 @@ impl Controller for NmSsc {
         self.other_fit.fade(fade);
         self.other_fit
             .add(OWN, pos, sense.pose[2], self.shape.other().form(j), 1.0);
+        self.slope2_sum = self.slope2_sum * fade + lamp_slope(j).powi(2);
+        self.weight_sum = self.weight_sum * fade + 1.0;
+        let slope2 = self.slope2_sum / self.weight_sum;
         // The form whose fit leaves the smaller residuals, by a margin, is the one used.
-        let var =
-            |fit: &QuadFit, shape: FitShape| fit.residual_var().map(|v| shape.in_units_of_j(v, j));
+        let var = |fit: &QuadFit, shape: FitShape| {
+            fit.residual_var().map(|v| shape.in_units_of_j(v, slope2))
+        };
         if let (Some(now), Some(other)) = (
             var(&self.fit, self.shape),
             var(&self.other_fit, self.shape.other()),
         ) {
-            if other < SHAPE_SWITCH_RATIO * now {
+            let bright = self.noise.std().is_some_and(|sd| j >= LAMP_MIN_SNR * sd);
+            if other < SHAPE_SWITCH_RATIO * now && (bright || self.shape == FitShape::Lamp) {
                 std::mem::swap(&mut self.fit, &mut self.other_fit);
                 self.shape = self.shape.other();
             }
