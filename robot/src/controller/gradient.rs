@@ -1174,6 +1174,21 @@ impl QuadFit {
         noise_std: f64,
         scratch: &mut Vec<[f64; 2]>,
     ) -> Option<f64> {
+        self.misfit_scaled(pts, headings, keep, noise_std, |_| 1.0, scratch)
+    }
+
+    /// [`misfit`](Self::misfit) of readings whose noise is `noise_std` times `scale(i)` for
+    /// the reading `pts[i]` (readings in a form of the field whose slope differs from reading
+    /// to reading, as nm-ssc's lamp form).
+    pub fn misfit_scaled(
+        &self,
+        pts: &[[f64; 3]],
+        headings: &[f64],
+        keep: &[bool],
+        noise_std: f64,
+        scale: impl Fn(usize) -> f64,
+        scratch: &mut Vec<[f64; 2]>,
+    ) -> Option<f64> {
         let o = self.origin?;
         let fitted = self.fitted()?;
         let fit = &fitted.chosen;
@@ -1187,7 +1202,7 @@ impl QuadFit {
         let s2 = noise_std.max(1e-6).powi(2);
         let spread2 = s2 * (1.0 + 1.0 / OFFSET_PRIOR_READINGS);
         scratch.clear();
-        for ((p, &h), &k) in pts.iter().zip(headings).zip(keep) {
+        for (i, ((p, &h), &k)) in pts.iter().zip(headings).zip(keep).enumerate() {
             if !k || scratch.len() == scratch.capacity() {
                 continue;
             }
@@ -1199,7 +1214,7 @@ impl QuadFit {
             // median takes out): σ² fᵀ M⁻¹ f.
             f[0] = 0.0;
             let var = fit.quadratic_form(&fitted.chol, f);
-            let sd = (spread2 + s2 * var.unwrap_or(f64::INFINITY).max(0.0)).sqrt();
+            let sd = (spread2 + s2 * var.unwrap_or(f64::INFINITY).max(0.0)).sqrt() * scale(i);
             scratch.push([e, sd]);
         }
         let n = scratch.len();

@@ -110,14 +110,6 @@ pub enum FitShape {
 }
 
 impl FitShape {
-    /// A reading in this form.
-    fn form(self, j: f64) -> f64 {
-        match self {
-            FitShape::Raw => j,
-            FitShape::Lamp => lamp_form(j),
-        }
-    }
-
     /// The other form.
     fn other(self) -> FitShape {
         match self {
@@ -691,22 +683,23 @@ impl Controller for NmSsc {
         self.noise.add(j, sense.dt_s);
         self.history.record(sense.tick, pos, j, sense.pose[2]);
         self.readings(sense.tick, sense.pose, j, neighbours);
-        // In the form the fit holds: the readings, and the noise (σ times the form's slope).
-        let (pts, noise_scale) = match self.shape {
-            FitShape::Raw => (&self.pts, 1.0),
-            FitShape::Lamp => {
-                self.pts_shaped.clear();
-                self.pts_shaped
-                    .extend(self.pts.iter().map(|p| [p[0], p[1], lamp_form(p[2])]));
-                (&self.pts_shaped, lamp_slope(j))
-            }
-        };
+        // In the form the fit holds: the readings, and their noise (σ times the form's slope
+        // at each reading).
+        let lamp = self.shape == FitShape::Lamp;
+        if lamp {
+            self.pts_shaped.clear();
+            self.pts_shaped
+                .extend(self.pts.iter().map(|p| [p[0], p[1], lamp_form(p[2])]));
+        }
+        let pts = if lamp { &self.pts_shaped } else { &self.pts };
+        let raw = &self.pts;
         let rr = self.noise.std().and_then(|sd| {
-            self.fit.misfit(
+            self.fit.misfit_scaled(
                 pts,
                 &self.headings,
                 &self.keep,
-                sd * noise_scale,
+                sd,
+                |i| if lamp { lamp_slope(raw[i][2]) } else { 1.0 },
                 &mut self.scratch,
             )
         });
@@ -721,14 +714,22 @@ impl Controller for NmSsc {
                 0.0
             };
         let fade = (-moved / self.fit_memory_m.max(1e-6)).exp();
-        self.fit.fade(fade);
-        self.fit
-            .add(OWN, pos, sense.pose[2], self.shape.form(j), 1.0);
-        self.other_fit.fade(fade);
-        self.other_fit
-            .add(OWN, pos, sense.pose[2], self.shape.other().form(j), 1.0);
-        self.slope2_sum = self.slope2_sum * fade + lamp_slope(j).powi(2);
-        self.weight_sum = self.weight_sum * fade + 1.0;
+        // The lamp form's fit holds only readings in the light (see LAMP_MIN_SNR).
+        let bright = self.noise.std().is_some_and(|sd| j >= LAMP_MIN_SNR * sd);
+        let (lamp_fit, raw_fit) = match self.shape {
+            FitShape::Raw => (&mut self.other_fit, &mut self.fit),
+            FitShape::Lamp => (&mut self.fit, &mut self.other_fit),
+        };
+        raw_fit.fade(fade);
+        raw_fit.add(OWN, pos, sense.pose[2], j, 1.0);
+        lamp_fit.fade(fade);
+        self.slope2_sum *= fade;
+        self.weight_sum *= fade;
+        if bright {
+            lamp_fit.add(OWN, pos, sense.pose[2], lamp_form(j), 1.0);
+            self.slope2_sum += lamp_slope(j).powi(2);
+            self.weight_sum += 1.0;
+        }
         let slope2 = self.slope2_sum / self.weight_sum;
         // The form whose fit leaves the smaller residuals, by a margin, is the one used.
         let var = |fit: &QuadFit, shape: FitShape| {
@@ -738,7 +739,6 @@ impl Controller for NmSsc {
             var(&self.fit, self.shape),
             var(&self.other_fit, self.shape.other()),
         ) {
-            let bright = self.noise.std().is_some_and(|sd| j >= LAMP_MIN_SNR * sd);
             if other < SHAPE_SWITCH_RATIO * now && (bright || self.shape == FitShape::Lamp) {
                 std::mem::swap(&mut self.fit, &mut self.other_fit);
                 self.shape = self.shape.other();
