@@ -439,6 +439,11 @@ pub struct ControllerCfg {
     /// Off (`0`) unless set.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub join_agreement_m: Option<f64>,
+    /// nm-ssc: keep a second running fit of the own readings in the form a point lamp makes a
+    /// paraboloid (J^(−2/3)), and use whichever of the two fits the readings better
+    /// (docs/controllers.md §3 step 2). Off unless set.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lamp_form: Option<bool>,
 }
 
 impl Default for ControllerCfg {
@@ -461,6 +466,7 @@ impl Default for ControllerCfg {
             fit_memory_m: None,
             estimate_tau_s: None,
             join_agreement_m: None,
+            lamp_form: None,
         }
     }
 }

@@ -22,9 +22,9 @@
 //!    ξ = J − ν is the ESC's; the same J goes into the fit and the beacon.
 //! 3. Each robot fits an isotropic quadratic (with a heading term for the detector's
 //!    baseline) to its own readings along its own path ([`QuadFit`], forgetting with travel
-//!    over `fit_memory_m`), twice: to J as it is, and to J in the form a point lamp makes a
-//!    quadratic ([`lamp_form`]), and takes the fit of the two whose residuals are the smaller
-//!    ([`FitShape`]); the fit's well-determined peak, where the full quadratic places it
+//!    over `fit_memory_m`) — with `controller.lamp_form`, twice: to J as it is, and to J in
+//!    the form a point lamp makes a quadratic ([`lamp_form`]), taking the fit of the two whose
+//!    residuals are the smaller ([`FitShape`]); the fit's well-determined peak, where the full quadratic places it
 //!    too ([`QuadFit::peak_of_any_shape`]), is its own source estimate. Its
 //!    share of the team estimate follows W-MSR over the neighbours' reported shares, pulled
 //!    towards its own estimate with time constant `estimate_tau_s`, less for a vaguer fit
@@ -235,6 +235,8 @@ pub struct NmSsc {
     /// The same readings in the other form (`shape.other()`), faded alike.
     other_fit: QuadFit,
     shape: FitShape,
+    /// `controller.lamp_form`: whether the lamp form's fit is kept at all.
+    lamp_form: bool,
     /// This tick's readings (`pts`) in the form `shape`, where that is not the raw one.
     pts_shaped: Vec<[f64; 3]>,
     /// The own readings' squared [`lamp_slope`]s, summed with the fits' weights, and those
@@ -304,6 +306,7 @@ impl NmSsc {
             fit: QuadFit::default(),
             other_fit: QuadFit::default(),
             shape: FitShape::Raw,
+            lamp_form: p.cfg.lamp_form.unwrap_or(false),
             pts_shaped: Vec::with_capacity(MAX_ROBOTS + 1),
             slope2_sum: 0.0,
             weight_sum: 0.0,
@@ -579,6 +582,38 @@ impl NmSsc {
         Some(at)
     }
 
+    /// `controller.lamp_form`: fades the lamp form's fit by `fade` and adds the own reading
+    /// `j` at `pos` with `heading` to it where the reading is `bright` (at least
+    /// [`LAMP_MIN_SNR`] times its noise), then uses whichever of the two fits leaves the
+    /// smaller residuals in the units of J, by the margin [`SHAPE_SWITCH_RATIO`].
+    fn fit_lamp_form(&mut self, fade: f64, bright: bool, pos: [f64; 2], heading: f64, j: f64) {
+        let lamp_fit = match self.shape {
+            FitShape::Raw => &mut self.other_fit,
+            FitShape::Lamp => &mut self.fit,
+        };
+        lamp_fit.fade(fade);
+        self.slope2_sum *= fade;
+        self.weight_sum *= fade;
+        if bright {
+            lamp_fit.add(OWN, pos, heading, lamp_form(j), 1.0);
+            self.slope2_sum += lamp_slope(j).powi(2);
+            self.weight_sum += 1.0;
+        }
+        let slope2 = self.slope2_sum / self.weight_sum;
+        let var = |fit: &QuadFit, shape: FitShape| {
+            fit.residual_var().map(|v| shape.in_units_of_j(v, slope2))
+        };
+        if let (Some(now), Some(other)) = (
+            var(&self.fit, self.shape),
+            var(&self.other_fit, self.shape.other()),
+        ) {
+            if other < SHAPE_SWITCH_RATIO * now && (bright || self.shape == FitShape::Lamp) {
+                std::mem::swap(&mut self.fit, &mut self.other_fit);
+                self.shape = self.shape.other();
+            }
+        }
+    }
+
     /// Seeks on its own again: the full dither, not settled.
     fn seek_again(&mut self) {
         self.sigma = 1.0;
@@ -716,33 +751,14 @@ impl Controller for NmSsc {
         let fade = (-moved / self.fit_memory_m.max(1e-6)).exp();
         // The lamp form's fit holds only readings in the light (see LAMP_MIN_SNR).
         let bright = self.noise.std().is_some_and(|sd| j >= LAMP_MIN_SNR * sd);
-        let (lamp_fit, raw_fit) = match self.shape {
-            FitShape::Raw => (&mut self.other_fit, &mut self.fit),
-            FitShape::Lamp => (&mut self.fit, &mut self.other_fit),
+        let raw_fit = match self.shape {
+            FitShape::Raw => &mut self.fit,
+            FitShape::Lamp => &mut self.other_fit,
         };
         raw_fit.fade(fade);
         raw_fit.add(OWN, pos, sense.pose[2], j, 1.0);
-        lamp_fit.fade(fade);
-        self.slope2_sum *= fade;
-        self.weight_sum *= fade;
-        if bright {
-            lamp_fit.add(OWN, pos, sense.pose[2], lamp_form(j), 1.0);
-            self.slope2_sum += lamp_slope(j).powi(2);
-            self.weight_sum += 1.0;
-        }
-        let slope2 = self.slope2_sum / self.weight_sum;
-        // The form whose fit leaves the smaller residuals, by a margin, is the one used.
-        let var = |fit: &QuadFit, shape: FitShape| {
-            fit.residual_var().map(|v| shape.in_units_of_j(v, slope2))
-        };
-        if let (Some(now), Some(other)) = (
-            var(&self.fit, self.shape),
-            var(&self.other_fit, self.shape.other()),
-        ) {
-            if other < SHAPE_SWITCH_RATIO * now && (bright || self.shape == FitShape::Lamp) {
-                std::mem::swap(&mut self.fit, &mut self.other_fit);
-                self.shape = self.shape.other();
-            }
+        if self.lamp_form {
+            self.fit_lamp_form(fade, bright, pos, sense.pose[2], j);
         }
         // One robot's path seldom rejects an isotropic model even where the peak is elongated:
         // its own estimate needs the full quadratic to place the peak there too.
@@ -1594,11 +1610,14 @@ mod tests {
         assert_eq!(lamp_form(-1.0), lamp_form(LAMP_FLOOR));
     }
 
-    /// A lone robot under a lamp takes the lamp form for its fit and settles at the lamp's
-    /// foot; on a quadratic field (the test below) it keeps the raw readings.
+    /// With `controller.lamp_form` on, a lone robot under a lamp takes the lamp form for its
+    /// fit and settles at the lamp's foot; on a quadratic field (the test below) it keeps the
+    /// raw readings. Off, it never takes it.
     #[test]
     fn a_robot_under_a_lamp_fits_the_lamp_form_and_settles_at_its_foot() {
-        let mut c = NmSsc::new(&params(true));
+        let mut p = params(true);
+        p.cfg.lamp_form = Some(true);
+        let mut c = NmSsc::new(&p);
         let mut pose = [1.0, -0.8, 0.4];
         let mut shapes = Vec::new();
         let mut path = Vec::new();
@@ -1620,11 +1639,27 @@ mod tests {
         for p in &path[2000..] {
             assert!(p[0].hypot(p[1]) < 0.05, "{p:?}");
         }
+        // Off (the default), the same robot keeps the raw form throughout.
+        let mut c = NmSsc::new(&params(true));
+        let mut pose = [1.0, -0.8, 0.4];
+        for k in 0..3000u64 {
+            let d2: f64 = pose[0] * pose[0] + pose[1] * pose[1];
+            let z = 10.0 * 0.8 / (d2 + 0.64).powf(1.5);
+            let out = c.step(
+                &sense(k, pose, z + 2.0, 2.0),
+                &[],
+                &FixedClock(k as f64 * 0.01),
+            );
+            assert_eq!(c.shape(), FitShape::Raw);
+            pose = crate::controller::safety::advance(pose, out.v, out.omega, 0.01);
+        }
     }
 
     #[test]
     fn the_dither_shrinks_near_the_source_and_the_robot_stops_there() {
-        let p = params(true);
+        let mut p = params(true);
+        // With the lamp form kept, a quadratic field still keeps the raw readings (below).
+        p.cfg.lamp_form = Some(true);
         let mut c = NmSsc::new(&p);
         let mut pose = [1.2, -0.9, 0.4];
         let mut sigmas = Vec::new();
