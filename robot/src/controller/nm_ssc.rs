@@ -1610,26 +1610,35 @@ mod tests {
         assert_eq!(lamp_form(-1.0), lamp_form(LAMP_FLOOR));
     }
 
+    /// A lone robot's shapes and path over 30 s under a lamp (I = 10, h0 = 0.8 m) at the
+    /// origin, with `controller.lamp_form` as given.
+    fn under_a_lamp(lamp_form: bool) -> (Vec<FitShape>, Vec<[f64; 3]>) {
+        let mut p = params(true);
+        p.cfg.lamp_form = Some(lamp_form);
+        let mut c = NmSsc::new(&p);
+        let mut pose = [1.0, -0.8, 0.4];
+        let (mut shapes, mut path) = (Vec::new(), Vec::new());
+        for k in 0..3000u64 {
+            let d2: f64 = pose[0] * pose[0] + pose[1] * pose[1];
+            let z = 10.0 * 0.8 / (d2 + 0.64).powf(1.5);
+            let out = c.step(
+                &sense(k, pose, z + 2.0, 2.0),
+                &[],
+                &FixedClock(k as f64 * 0.01),
+            );
+            shapes.push(c.shape());
+            pose = crate::controller::safety::advance(pose, out.v, out.omega, 0.01);
+            path.push(pose);
+        }
+        (shapes, path)
+    }
+
     /// With `controller.lamp_form` on, a lone robot under a lamp takes the lamp form for its
     /// fit and settles at the lamp's foot; on a quadratic field (the test below) it keeps the
     /// raw readings. Off, it never takes it.
     #[test]
     fn a_robot_under_a_lamp_fits_the_lamp_form_and_settles_at_its_foot() {
-        let mut p = params(true);
-        p.cfg.lamp_form = Some(true);
-        let mut c = NmSsc::new(&p);
-        let mut pose = [1.0, -0.8, 0.4];
-        let mut shapes = Vec::new();
-        let mut path = Vec::new();
-        for k in 0..3000u64 {
-            let t = k as f64 * 0.01;
-            let d2: f64 = pose[0] * pose[0] + pose[1] * pose[1];
-            let z = 10.0 * 0.8 / (d2 + 0.64).powf(1.5);
-            let out = c.step(&sense(k, pose, z + 2.0, 2.0), &[], &FixedClock(t));
-            shapes.push(c.shape());
-            pose = crate::controller::safety::advance(pose, out.v, out.omega, 0.01);
-            path.push(pose);
-        }
+        let (shapes, path) = under_a_lamp(true);
         assert_eq!(shapes[0], FitShape::Raw);
         let switched = shapes.iter().position(|&s| s == FitShape::Lamp);
         assert!(switched.is_some(), "never took the lamp form");
@@ -1640,19 +1649,8 @@ mod tests {
             assert!(p[0].hypot(p[1]) < 0.05, "{p:?}");
         }
         // Off (the default), the same robot keeps the raw form throughout.
-        let mut c = NmSsc::new(&params(true));
-        let mut pose = [1.0, -0.8, 0.4];
-        for k in 0..3000u64 {
-            let d2: f64 = pose[0] * pose[0] + pose[1] * pose[1];
-            let z = 10.0 * 0.8 / (d2 + 0.64).powf(1.5);
-            let out = c.step(
-                &sense(k, pose, z + 2.0, 2.0),
-                &[],
-                &FixedClock(k as f64 * 0.01),
-            );
-            assert_eq!(c.shape(), FitShape::Raw);
-            pose = crate::controller::safety::advance(pose, out.v, out.omega, 0.01);
-        }
+        let (shapes, _) = under_a_lamp(false);
+        assert!(shapes.iter().all(|&s| s == FitShape::Raw));
     }
 
     #[test]
