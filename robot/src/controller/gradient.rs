@@ -1007,15 +1007,15 @@ impl QuadFit {
         n
     }
 
-    /// The fit: the isotropic model, or the full one where the readings reject the isotropic
-    /// one ([`ANISOTROPY_F`]); `None` while the readings determine neither.
     /// The residual variance per degree of freedom of the model fitted, once it has
-    /// [`MIN_FIT_DOF`] of them; `None` before.
+    /// `MIN_FIT_DOF` (30) of them; `None` before.
     pub fn residual_var(&self) -> Option<f64> {
         let f = self.fitted()?;
         (f.chosen.dof >= MIN_FIT_DOF).then(|| f.chosen.rss / f.chosen.dof)
     }
 
+    /// The fit: the isotropic model, or the full one where the readings reject the isotropic
+    /// one ([`ANISOTROPY_F`]); `None` while the readings determine neither.
     fn fitted(&self) -> Option<&Fitted> {
         self.cache.get_or_init(|| self.fit()).as_ref()
     }

@@ -24,8 +24,9 @@
 //!    baseline) to its own readings along its own path ([`QuadFit`], forgetting with travel
 //!    over `fit_memory_m`) — with `controller.lamp_form`, twice: to J as it is, and to J in
 //!    the form a point lamp makes a quadratic ([`lamp_form`]), taking the fit of the two whose
-//!    residuals are the smaller ([`FitShape`]); the fit's well-determined peak, where the full quadratic places it
-//!    too ([`QuadFit::peak_of_any_shape`]), is its own source estimate. Its
+//!    residuals are the smaller ([`FitShape`]); the fit's well-determined peak, where the
+//!    full quadratic places it too ([`QuadFit::peak_of_any_shape`]), is its own source
+//!    estimate. Its
 //!    share of the team estimate follows W-MSR over the neighbours' reported shares, pulled
 //!    towards its own estimate with time constant `estimate_tau_s`, less for a vaguer fit
 //!    ([`SharedEstimate`], [`innovation`]). The robot is pulled, with gain `consensus_gain`,
@@ -126,6 +127,19 @@ impl FitShape {
             FitShape::Lamp => var / slope2,
         }
     }
+}
+
+/// `controller.lamp_form`'s state beside the fit in use ([`NmSsc`]).
+#[derive(Debug, Clone)]
+struct OtherForm {
+    /// The own readings in the form not in use (`shape.other()`), faded as the one in use.
+    fit: QuadFit,
+    /// This tick's readings in the lamp form, while the fit in use holds that form.
+    pts: Vec<[f64; 3]>,
+    /// The squared [`lamp_slope`]s of the readings the lamp form's fit holds, summed with its
+    /// weights, and those weights summed: their ratio is the readings' mean square slope.
+    slope2_sum: f64,
+    weight_sum: f64,
 }
 
 /// Within this distance (metres) of what its slot implies, the dither is off: the own fit's
@@ -232,17 +246,9 @@ pub struct NmSsc {
     nu: Option<f64>,
     /// The running fit in use, of the own readings in the form `shape`.
     fit: QuadFit,
-    /// The same readings in the other form (`shape.other()`), faded alike.
-    other_fit: QuadFit,
     shape: FitShape,
-    /// `controller.lamp_form`: whether the lamp form's fit is kept at all.
-    lamp_form: bool,
-    /// This tick's readings (`pts`) in the form `shape`, where that is not the raw one.
-    pts_shaped: Vec<[f64; 3]>,
-    /// The own readings' squared [`lamp_slope`]s, summed with the fits' weights, and those
-    /// weights summed: their ratio is the mean square slope of the readings the fits hold.
-    slope2_sum: f64,
-    weight_sum: f64,
+    /// With `controller.lamp_form`: the fit of the other form and what choosing needs.
+    other: Option<OtherForm>,
     shared: SharedEstimate,
     filter: SafetyFilter,
     sigma: f64,
@@ -304,12 +310,13 @@ impl NmSsc {
             formation: Formation::new(filter.crowd_spacing()),
             nu: None,
             fit: QuadFit::default(),
-            other_fit: QuadFit::default(),
             shape: FitShape::Raw,
-            lamp_form: p.cfg.lamp_form.unwrap_or(false),
-            pts_shaped: Vec::with_capacity(MAX_ROBOTS + 1),
-            slope2_sum: 0.0,
-            weight_sum: 0.0,
+            other: p.cfg.lamp_form.unwrap_or(false).then(|| OtherForm {
+                fit: QuadFit::default(),
+                pts: Vec::with_capacity(MAX_ROBOTS + 1),
+                slope2_sum: 0.0,
+                weight_sum: 0.0,
+            }),
             shared: SharedEstimate::default()
                 .joining_on_agreement(p.cfg.join_agreement_m.unwrap_or(0.0)),
             filter,
@@ -583,32 +590,35 @@ impl NmSsc {
     }
 
     /// `controller.lamp_form`: fades the lamp form's fit by `fade` and adds the own reading
-    /// `j` at `pos` with `heading` to it where the reading is `bright` (at least
-    /// [`LAMP_MIN_SNR`] times its noise), then uses whichever of the two fits leaves the
-    /// smaller residuals in the units of J, by the margin [`SHAPE_SWITCH_RATIO`].
-    fn fit_lamp_form(&mut self, fade: f64, bright: bool, pos: [f64; 2], heading: f64, j: f64) {
+    /// `j` at `pos` with `heading` to it where the reading is at least [`LAMP_MIN_SNR`] times
+    /// its noise, then uses whichever of the two fits leaves the smaller residuals in the
+    /// units of J, by the margin [`SHAPE_SWITCH_RATIO`]. Without the option, nothing.
+    fn fit_lamp_form(&mut self, fade: f64, pos: [f64; 2], heading: f64, j: f64) {
+        let Some(o) = self.other.as_mut() else {
+            return;
+        };
+        let bright = self.noise.std().is_some_and(|sd| j >= LAMP_MIN_SNR * sd);
         let lamp_fit = match self.shape {
-            FitShape::Raw => &mut self.other_fit,
+            FitShape::Raw => &mut o.fit,
             FitShape::Lamp => &mut self.fit,
         };
         lamp_fit.fade(fade);
-        self.slope2_sum *= fade;
-        self.weight_sum *= fade;
+        o.slope2_sum *= fade;
+        o.weight_sum *= fade;
         if bright {
             lamp_fit.add(OWN, pos, heading, lamp_form(j), 1.0);
-            self.slope2_sum += lamp_slope(j).powi(2);
-            self.weight_sum += 1.0;
+            o.slope2_sum += lamp_slope(j).powi(2);
+            o.weight_sum += 1.0;
         }
-        let slope2 = self.slope2_sum / self.weight_sum;
+        let slope2 = o.slope2_sum / o.weight_sum;
         let var = |fit: &QuadFit, shape: FitShape| {
             fit.residual_var().map(|v| shape.in_units_of_j(v, slope2))
         };
-        if let (Some(now), Some(other)) = (
-            var(&self.fit, self.shape),
-            var(&self.other_fit, self.shape.other()),
-        ) {
+        if let (Some(now), Some(other)) =
+            (var(&self.fit, self.shape), var(&o.fit, self.shape.other()))
+        {
             if other < SHAPE_SWITCH_RATIO * now && (bright || self.shape == FitShape::Lamp) {
-                std::mem::swap(&mut self.fit, &mut self.other_fit);
+                std::mem::swap(&mut self.fit, &mut o.fit);
                 self.shape = self.shape.other();
             }
         }
@@ -720,14 +730,16 @@ impl Controller for NmSsc {
         self.readings(sense.tick, sense.pose, j, neighbours);
         // In the form the fit holds: the readings, and their noise (σ times the form's slope
         // at each reading).
-        let lamp = self.shape == FitShape::Lamp;
-        if lamp {
-            self.pts_shaped.clear();
-            self.pts_shaped
-                .extend(self.pts.iter().map(|p| [p[0], p[1], lamp_form(p[2])]));
-        }
-        let pts = if lamp { &self.pts_shaped } else { &self.pts };
         let raw = &self.pts;
+        let (pts, lamp) = match (self.shape, self.other.as_mut()) {
+            (FitShape::Lamp, Some(o)) => {
+                o.pts.clear();
+                o.pts
+                    .extend(raw.iter().map(|p| [p[0], p[1], lamp_form(p[2])]));
+                (&o.pts, true)
+            }
+            _ => (raw, false),
+        };
         let rr = self.noise.std().and_then(|sd| {
             self.fit.misfit_scaled(
                 pts,
@@ -749,17 +761,13 @@ impl Controller for NmSsc {
                 0.0
             };
         let fade = (-moved / self.fit_memory_m.max(1e-6)).exp();
-        // The lamp form's fit holds only readings in the light (see LAMP_MIN_SNR).
-        let bright = self.noise.std().is_some_and(|sd| j >= LAMP_MIN_SNR * sd);
-        let raw_fit = match self.shape {
-            FitShape::Raw => &mut self.fit,
-            FitShape::Lamp => &mut self.other_fit,
+        let raw_fit = match (self.shape, self.other.as_mut()) {
+            (FitShape::Lamp, Some(o)) => &mut o.fit,
+            _ => &mut self.fit,
         };
         raw_fit.fade(fade);
         raw_fit.add(OWN, pos, sense.pose[2], j, 1.0);
-        if self.lamp_form {
-            self.fit_lamp_form(fade, bright, pos, sense.pose[2], j);
-        }
+        self.fit_lamp_form(fade, pos, sense.pose[2], j);
         // One robot's path seldom rejects an isotropic model even where the peak is elongated:
         // its own estimate needs the full quadratic to place the peak there too.
         let peak = self.fit.peak_of_any_shape();
@@ -1581,8 +1589,6 @@ mod tests {
         }
     }
 
-    /// A lone robot on an exact quadratic: far away it dithers at full strength, at the source
-    /// the dither has shrunk away and the robot stays put.
     /// By the cosine law a lamp's readings are a paraboloid in [`lamp_form`]: the form less
     /// its value at the foot of the lamp grows as d², with the slope the form's derivative.
     #[test]
@@ -1653,6 +1659,8 @@ mod tests {
         assert!(shapes.iter().all(|&s| s == FitShape::Raw));
     }
 
+    /// A lone robot on an exact quadratic: far away it dithers at full strength, at the source
+    /// the dither has shrunk away and the robot stays put.
     #[test]
     fn the_dither_shrinks_near_the_source_and_the_robot_stops_there() {
         let mut p = params(true);
