@@ -441,7 +441,7 @@ pub struct ControllerCfg {
     pub join_agreement_m: Option<f64>,
     /// nm-ssc: keep a second running fit of the own readings in the form a point lamp makes a
     /// paraboloid (J^(−2/3)), and use whichever of the two fits the readings better
-    /// (docs/controllers.md §3 step 2). Off unless set.
+    /// (docs/controllers.md §3 step 2). On unless set to false (stop 35; off before).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lamp_form: Option<bool>,
 }

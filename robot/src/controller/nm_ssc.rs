@@ -75,9 +75,18 @@ pub const LAMP_J0: f64 = 10.0;
 /// Readings below this are taken as this in [`lamp_form`] (J^(−2/3) has no floor at 0).
 pub const LAMP_FLOOR: f64 = 0.05;
 
-/// The fit of the other form replaces the one in use once its residual variance (per degree
-/// of freedom, in the units of J) is below this share of the one in use's.
+/// The raw fit replaces the lamp form's once its residual variance (per degree of freedom, in
+/// the units of J) is below this share of the lamp form's.
 pub const SHAPE_SWITCH_RATIO: f64 = 0.7;
+
+/// The lamp form's fit replaces the raw one once its residual variance (per degree of freedom,
+/// in the units of J) is below this share of the raw fit's. A lamp's readings are an exact
+/// paraboloid in the form and leave it only the noise, while a quadratic fit of them misses
+/// their steep top; but a gaussian's are no paraboloid in either form, and in the lamp form they
+/// leave about 0.4–0.8 of the raw fit's misfit (0.44 by its fourth-order term at the peak, more
+/// away from it): with [`SHAPE_SWITCH_RATIO`] robots on a gaussian took the lamp form, sure of
+/// peaks 0.1–0.2 m apart (docs/results.md, stops 34 and 35).
+pub const LAMP_SWITCH_RATIO: f64 = 0.15;
 
 /// The lamp form is taken only where the own reading is at least this many times its noise
 /// σ: in the dark J^(−2/3) is mostly noise, and the floor, which flattens the noisiest
@@ -311,7 +320,7 @@ impl NmSsc {
             nu: None,
             fit: QuadFit::default(),
             shape: FitShape::Raw,
-            other: p.cfg.lamp_form.unwrap_or(false).then(|| OtherForm {
+            other: p.cfg.lamp_form.unwrap_or(true).then(|| OtherForm {
                 fit: QuadFit::default(),
                 pts: Vec::with_capacity(MAX_ROBOTS + 1),
                 slope2_sum: 0.0,
@@ -617,7 +626,11 @@ impl NmSsc {
         if let (Some(now), Some(other)) =
             (var(&self.fit, self.shape), var(&o.fit, self.shape.other()))
         {
-            if other < SHAPE_SWITCH_RATIO * now && (bright || self.shape == FitShape::Lamp) {
+            let ratio = match self.shape {
+                FitShape::Raw => LAMP_SWITCH_RATIO,
+                FitShape::Lamp => SHAPE_SWITCH_RATIO,
+            };
+            if other < ratio * now && (bright || self.shape == FitShape::Lamp) {
                 std::mem::swap(&mut self.fit, &mut o.fit);
                 self.shape = self.shape.other();
             }
@@ -1616,17 +1629,18 @@ mod tests {
         assert_eq!(lamp_form(-1.0), lamp_form(LAMP_FLOOR));
     }
 
-    /// A lone robot's shapes and path over 30 s under a lamp (I = 10, h0 = 0.8 m) at the
-    /// origin, with `controller.lamp_form` as given.
-    fn under_a_lamp(lamp_form: bool) -> (Vec<FitShape>, Vec<[f64; 3]>) {
+    /// A lone robot's shapes and path over 30 s from (1.0, −0.8) on a field of the squared
+    /// distance from the origin, with `controller.lamp_form` as given. Its readings have a
+    /// noise of σ = 0.02 (uniform, keyed by tick), the scenarios' usual `sensor_std`.
+    fn alone_on(field: impl Fn(f64) -> f64, lamp_form: bool) -> (Vec<FitShape>, Vec<[f64; 3]>) {
         let mut p = params(true);
         p.cfg.lamp_form = Some(lamp_form);
         let mut c = NmSsc::new(&p);
         let mut pose = [1.0, -0.8, 0.4];
         let (mut shapes, mut path) = (Vec::new(), Vec::new());
         for k in 0..3000u64 {
-            let d2: f64 = pose[0] * pose[0] + pose[1] * pose[1];
-            let z = 10.0 * 0.8 / (d2 + 0.64).powf(1.5);
+            let noise = 0.02 * 12f64.sqrt() * (ipc_types::rng::uniform(0, 0, k, 0, 0) - 0.5);
+            let z = field(pose[0] * pose[0] + pose[1] * pose[1]) + noise;
             let out = c.step(
                 &sense(k, pose, z + 2.0, 2.0),
                 &[],
@@ -1639,9 +1653,14 @@ mod tests {
         (shapes, path)
     }
 
+    /// [`alone_on`] under a lamp (I = 10, h0 = 0.8 m) at the origin.
+    fn under_a_lamp(lamp_form: bool) -> (Vec<FitShape>, Vec<[f64; 3]>) {
+        alone_on(|d2| 10.0 * 0.8 / (d2 + 0.64).powf(1.5), lamp_form)
+    }
+
     /// With `controller.lamp_form` on, a lone robot under a lamp takes the lamp form for its
-    /// fit and settles at the lamp's foot; on a quadratic field (the test below) it keeps the
-    /// raw readings. Off, it never takes it.
+    /// fit and settles at the lamp's foot; on a quadratic field (the test below) and on a
+    /// gaussian (the next) it keeps the raw readings. Off, it never takes it.
     #[test]
     fn a_robot_under_a_lamp_fits_the_lamp_form_and_settles_at_its_foot() {
         let (shapes, path) = under_a_lamp(true);
@@ -1654,9 +1673,25 @@ mod tests {
         for p in &path[2000..] {
             assert!(p[0].hypot(p[1]) < 0.05, "{p:?}");
         }
-        // Off (the default), the same robot keeps the raw form throughout.
+        // Off, the same robot keeps the raw form throughout.
         let (shapes, _) = under_a_lamp(false);
         assert!(shapes.iter().all(|&s| s == FitShape::Raw));
+    }
+
+    /// On a gaussian (peak 9, σ = 1.1 m, `ring-gauss-8`'s) the lamp form fits the readings
+    /// better than the raw form does, but not by [`LAMP_SWITCH_RATIO`]: the robot keeps the
+    /// raw readings and settles near the peak (within 0.2 m, the papers' goal radius: the
+    /// noise on so flat a top leaves it about 0.1 m off).
+    #[test]
+    fn a_robot_on_a_gaussian_keeps_the_raw_form() {
+        let (shapes, path) = alone_on(|d2| 9.0 * (-d2 / (2.0 * 1.1 * 1.1)).exp(), true);
+        assert!(
+            shapes.iter().all(|&s| s == FitShape::Raw),
+            "took the lamp form"
+        );
+        for p in &path[2000..] {
+            assert!(p[0].hypot(p[1]) < 0.2, "{p:?}");
+        }
     }
 
     /// A lone robot on an exact quadratic: far away it dithers at full strength, at the source
