@@ -125,6 +125,10 @@ def main():
         ("maze-lamp-6", "held out, tenth set"),
         ("far-disc-9", "held out, tenth set"),
         ("corner-quad-5", "held out, tenth set"),
+        ("high-lamp-6", "held out, eleventh set"),
+        ("ring-quad-7", "held out, eleventh set"),
+        ("wide-lamp-9", "held out, eleventh set"),
+        ("sharp-gauss-6", "held out, eleventh set"),
     ]
     if untuned_seeds and any((base / u).exists() for u, _ in untuned):
         body += [
@@ -134,7 +138,7 @@ def main():
             f"Seeds {untuned_seeds} of each scenario file in `scenarios/` (lockstep, release "
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
-            "written and frozen before any controller ran on them (ten sets, each written "
+            "written and frozen before any controller ran on them (eleven sets, each written "
             "before the revision that first ran it). Each controller's rows are of the last "
             "revision that swept them over these seeds, which the text below the tables names; "
             "later revisions measured both controllers over seeds 1–100 (below).",
