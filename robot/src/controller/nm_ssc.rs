@@ -601,7 +601,8 @@ impl NmSsc {
     /// `controller.lamp_form`: fades the lamp form's fit by `fade` and adds the own reading
     /// `j` at `pos` with `heading` to it where the reading is at least [`LAMP_MIN_SNR`] times
     /// its noise, then uses whichever of the two fits leaves the smaller residuals in the
-    /// units of J, by the margin [`SHAPE_SWITCH_RATIO`]. Without the option, nothing.
+    /// units of J, by the margin [`LAMP_SWITCH_RATIO`] into the lamp form and
+    /// [`SHAPE_SWITCH_RATIO`] back. Without the option, nothing.
     fn fit_lamp_form(&mut self, fade: f64, pos: [f64; 2], heading: f64, j: f64) {
         let Some(o) = self.other.as_mut() else {
             return;
@@ -1699,7 +1700,7 @@ mod tests {
     #[test]
     fn the_dither_shrinks_near_the_source_and_the_robot_stops_there() {
         let mut p = params(true);
-        // With the lamp form kept, a quadratic field still keeps the raw readings (below).
+        // The lamp form on (the default), a quadratic field still keeps the raw readings (below).
         p.cfg.lamp_form = Some(true);
         let mut c = NmSsc::new(&p);
         let mut pose = [1.2, -0.9, 0.4];
