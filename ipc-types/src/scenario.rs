@@ -559,8 +559,17 @@ impl ControllerCfg {
             consensus_gain: Some(self.consensus_gain.unwrap_or(d.consensus_gain)),
             fit_memory_m: Some(self.fit_memory_m.unwrap_or(d.fit_memory_m)),
             estimate_tau_s: Some(self.estimate_tau_s.unwrap_or(d.estimate_tau_s)),
+            lamp_form: match self.kind {
+                ControllerKind::NmSsc => Some(self.lamp_form()),
+                _ => self.lamp_form,
+            },
             ..self.clone()
         }
+    }
+
+    /// nm-ssc's `lamp_form`, on unless set to false.
+    pub fn lamp_form(&self) -> bool {
+        self.lamp_form.unwrap_or(true)
     }
 
     /// The tunables, from the configuration where given, else the defaults.
@@ -1734,6 +1743,18 @@ mod tests {
         }
         let text = toml::to_string(&r).unwrap();
         assert_eq!(toml::from_str::<Scenario>(&text).unwrap(), r);
+        // esc has no lamp form to resolve; nm-ssc's is on unless set to false.
+        assert_eq!(r.controller.lamp_form, None);
+        let nm = |extra: &str| {
+            parse(&format!(
+                "name = \"x\"\n[controller]\nkind = \"nm-ssc\"\n{extra}"
+            ))
+            .resolved()
+            .controller
+            .lamp_form
+        };
+        assert_eq!(nm(""), Some(true));
+        assert_eq!(nm("lamp_form = false"), Some(false));
     }
 
     #[test]

@@ -320,7 +320,7 @@ impl NmSsc {
             nu: None,
             fit: QuadFit::default(),
             shape: FitShape::Raw,
-            other: p.cfg.lamp_form.unwrap_or(true).then(|| OtherForm {
+            other: p.cfg.lamp_form().then(|| OtherForm {
                 fit: QuadFit::default(),
                 pts: Vec::with_capacity(MAX_ROBOTS + 1),
                 slope2_sum: 0.0,
