@@ -77,14 +77,14 @@ pub const LAMP_FLOOR: f64 = 0.05;
 
 /// The raw fit replaces the lamp form's once its residual variance (per degree of freedom, in
 /// the units of J) is below this share of the lamp form's.
-pub const SHAPE_SWITCH_RATIO: f64 = 0.7;
+pub const RAW_SWITCH_RATIO: f64 = 0.7;
 
 /// The lamp form's fit replaces the raw one once its residual variance (per degree of freedom,
 /// in the units of J) is below this share of the raw fit's. A lamp's readings are an exact
 /// paraboloid in the form and leave it only the noise, while a quadratic fit of them misses
 /// their steep top; but a gaussian's are no paraboloid in either form, and in the lamp form they
 /// leave about 0.4–0.8 of the raw fit's misfit (0.44 by its fourth-order term at the peak, more
-/// away from it): with [`SHAPE_SWITCH_RATIO`] robots on a gaussian took the lamp form, sure of
+/// away from it): with [`RAW_SWITCH_RATIO`] robots on a gaussian took the lamp form, sure of
 /// peaks 0.1–0.2 m apart (docs/results.md, stops 34 and 35).
 pub const LAMP_SWITCH_RATIO: f64 = 0.15;
 
@@ -125,6 +125,15 @@ impl FitShape {
         match self {
             FitShape::Raw => FitShape::Lamp,
             FitShape::Lamp => FitShape::Raw,
+        }
+    }
+
+    /// The share of this form's residual variance below which the other form's fit replaces
+    /// it: [`LAMP_SWITCH_RATIO`] into the lamp form, [`RAW_SWITCH_RATIO`] back.
+    fn leave_ratio(self) -> f64 {
+        match self {
+            FitShape::Raw => LAMP_SWITCH_RATIO,
+            FitShape::Lamp => RAW_SWITCH_RATIO,
         }
     }
 
@@ -602,7 +611,7 @@ impl NmSsc {
     /// `j` at `pos` with `heading` to it where the reading is at least [`LAMP_MIN_SNR`] times
     /// its noise, then uses whichever of the two fits leaves the smaller residuals in the
     /// units of J, by the margin [`LAMP_SWITCH_RATIO`] into the lamp form and
-    /// [`SHAPE_SWITCH_RATIO`] back. Without the option, nothing.
+    /// [`RAW_SWITCH_RATIO`] back. Without the option, nothing.
     fn fit_lamp_form(&mut self, fade: f64, pos: [f64; 2], heading: f64, j: f64) {
         let Some(o) = self.other.as_mut() else {
             return;
@@ -627,11 +636,7 @@ impl NmSsc {
         if let (Some(now), Some(other)) =
             (var(&self.fit, self.shape), var(&o.fit, self.shape.other()))
         {
-            let ratio = match self.shape {
-                FitShape::Raw => LAMP_SWITCH_RATIO,
-                FitShape::Lamp => SHAPE_SWITCH_RATIO,
-            };
-            if other < ratio * now && (bright || self.shape == FitShape::Lamp) {
+            if other < self.shape.leave_ratio() * now && (bright || self.shape == FitShape::Lamp) {
                 std::mem::swap(&mut self.fit, &mut o.fit);
                 self.shape = self.shape.other();
             }
