@@ -106,6 +106,7 @@ fn time_one(s: &Scenario, warmup: u64, ticks: u64, evict_bytes: usize) -> Result
                 init_speed: starts[i].speed,
                 obstacles: s.obstacles.clone(),
                 cfg: cfg.clone(),
+                topology: s.comms.topology,
             })
         })
         .collect();

@@ -306,6 +306,7 @@ impl Shell {
             },
             obstacles: scenario.obstacles.clone(),
             cfg: scenario.controller.resolved(),
+            topology: scenario.comms.topology,
         };
         Ok(Shell {
             me,

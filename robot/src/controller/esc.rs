@@ -102,6 +102,7 @@ mod tests {
                 ..ControllerCfg::default()
             }
             .resolved(),
+            topology: ipc_types::scenario::Topology::All,
         }
     }
 

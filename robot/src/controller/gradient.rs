@@ -2834,6 +2834,7 @@ mod tests {
                 ..Default::default()
             }
             .resolved(),
+            topology: ipc_types::scenario::Topology::All,
         }
     }
 

@@ -6,7 +6,7 @@
 //! the beacons from shared memory, validates them, applies the link model, calls
 //! [`Controller::step`] once per tick and publishes the beacon and the command.
 
-use ipc_types::scenario::{ControllerCfg, ControllerKind, Obstacle};
+use ipc_types::scenario::{ControllerCfg, ControllerKind, Obstacle, Topology};
 
 pub mod esc;
 pub mod gradient;
@@ -114,6 +114,9 @@ pub struct Params {
     pub obstacles: Vec<Obstacle>,
     /// The controller configuration, with every tunable resolved.
     pub cfg: ControllerCfg,
+    /// The scenario's communication topology: whether hearing the whole team now means
+    /// hearing it for good (`all`, `ring`) or only while the team keeps within range.
+    pub topology: Topology,
 }
 
 /// The controller the configuration names.

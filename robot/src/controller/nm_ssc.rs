@@ -45,7 +45,7 @@
 
 use std::f64::consts::FRAC_1_SQRT_2;
 
-use ipc_types::scenario::DitherOn;
+use ipc_types::scenario::{DitherOn, Topology};
 
 use super::esc::phase;
 use ipc_types::MAX_ROBOTS;
@@ -287,6 +287,9 @@ pub struct NmSsc {
     resid: Vec<f64>,
     dedup: Dedup,
     route: Route,
+    /// Whether a robot that hears the whole team keeps hearing it wherever it goes: in `all`
+    /// and `ring` topology it does; in `range` only while the team keeps within range.
+    hears_for_good: bool,
     heard_tick: u64,
     /// The own readings of the last ticks, for the own track ([`OwnHistory::track`]).
     history: OwnHistory,
@@ -353,6 +356,7 @@ impl NmSsc {
             resid: vec![0.0; MAX_ROBOTS + 1],
             dedup: Dedup::default(),
             route,
+            hears_for_good: p.topology != Topology::Range,
             heard_tick: 0,
             history: OwnHistory::default(),
             probe: None,
@@ -415,9 +419,15 @@ impl NmSsc {
     /// neighbours it hears, and, where the team's readings slope beyond doubt
     /// ([`team_slope`](Self::team_slope), leaving each reading out in turn), up that slope at
     /// [`TEAM_ASCENT_M_S`]. Positions only for the centre, which a liar does not falsify (it
-    /// lies about its light and its estimate, and moves honestly). A robot that hears the whole
-    /// team is left to its own dither and W-MSR: it cannot drift out of hearing, and with the
-    /// climb on in `all` topology the testbed's paper-7 with robot 6 lying lost 3 of 20 runs.
+    /// lies about its light and its estimate, and moves honestly). Where an obstacle stands
+    /// between the robot and the centre, the pull takes the way round it (`route`), as the
+    /// pull to a slot does: straight, the tether held robots against a wall's far side
+    /// (`notch-lamp-8` seed 4, docs/results.md). In `all` and `ring` topology a robot that
+    /// hears the whole team is left to its own dither and W-MSR: it cannot drift out of
+    /// hearing, and with the climb on in `all` topology the testbed's paper-7 with robot 6
+    /// lying lost 3 of 20 runs. In `range` topology hearing the whole team now does not keep
+    /// it in hearing, so the tether holds there too: robots in the dark, each hearing all,
+    /// drifted apart until they heard none (`narrow-gauss-6`, `sharp-gauss-6`).
     /// The neighbours heard are this tick's [`readings`](Self::readings) after the own one.
     ///
     /// The slope is that of the readings less each robot's sensor offset, as a running fit of
@@ -432,7 +442,7 @@ impl NmSsc {
     /// tick's readings (`pts`): nothing after the gathering reads them.
     fn gather(&mut self, pos: [f64; 2], dead: usize, travel: f64) -> [f64; 2] {
         let heard = self.pts.len() - 1;
-        if heard == 0 || heard + 1 + dead >= self.robots {
+        if heard == 0 || (self.hears_for_good && heard + 1 + dead >= self.robots) {
             self.team.clear();
             return [0.0; 2];
         }
@@ -442,9 +452,16 @@ impl NmSsc {
         let centre = [sum[0] / heard as f64, sum[1] / heard as f64];
         let d = [centre[0] - pos[0], centre[1] - pos[1]];
         let r = d[0].hypot(d[1]);
+        // Back towards the centre by the way round where an obstacle stands between (the
+        // straight pull keeps its own formula, as the pull to the slot does).
         let mut u = if r > TETHER_M {
-            let k = self.pull * (r - TETHER_M) / r;
-            [k * d[0], k * d[1]]
+            let leg = self.route.leg(pos, centre);
+            if leg.round {
+                leg.velocity(pos, self.pull * (leg.length - TETHER_M).max(0.0))
+            } else {
+                let k = self.pull * (r - TETHER_M) / r;
+                [k * d[0], k * d[1]]
+            }
         } else {
             [0.0; 2]
         };
@@ -985,7 +1002,7 @@ mod tests {
     use super::*;
     use crate::controller::gradient::HISTORY;
     use crate::controller::FixedClock;
-    use ipc_types::scenario::{ControllerCfg, ControllerKind};
+    use ipc_types::scenario::{ControllerCfg, ControllerKind, Obstacle};
 
     fn params(cancel: bool) -> Params {
         Params {
@@ -1003,6 +1020,7 @@ mod tests {
                 ..ControllerCfg::default()
             }
             .resolved(),
+            topology: ipc_types::scenario::Topology::All,
         }
     }
 
@@ -1491,6 +1509,57 @@ mod tests {
         assert!(
             u[0].abs() < 1e-6 && (u[1] - TEAM_ASCENT_M_S).abs() < 1e-6,
             "{u:?}"
+        );
+    }
+
+    /// In `range` topology the tether holds even for a robot that hears the whole team (in
+    /// `all` it is left alone, as above); and with a wall between the robot and the centre,
+    /// the tether takes the way round it rather than pressing the robot into the wall.
+    #[test]
+    fn in_range_the_tether_holds_though_all_are_heard_and_goes_round_a_wall() {
+        let flat = |c: &mut NmSsc, own: [f64; 2], nbs: &[Neighbour]| {
+            c.readings(0, [own[0], own[1], 0.0], 1.0, nbs);
+        };
+        let nbs = [
+            neighbour(1, [0.0, 0.0], None),
+            neighbour(2, [0.0, 0.3], None),
+            neighbour(3, [0.3, 0.0], None),
+        ];
+        let mut p = params(true);
+        p.robots = 4;
+        let mut all = NmSsc::new(&p);
+        flat(&mut all, [2.0, 0.0], &nbs);
+        assert_eq!(
+            all.gather([2.0, 0.0], 0, 0.0),
+            [0.0; 2],
+            "all: hears all, left alone"
+        );
+        p.topology = Topology::Range;
+        let mut range = NmSsc::new(&p);
+        flat(&mut range, [2.0, 0.0], &nbs);
+        let u = range.gather([2.0, 0.0], 0, 0.0);
+        // Straight back at the centre (0.1, 0.1), from 1.9 m east and 0.1 m south of it.
+        assert!(u[0] < -0.1, "range: pulled back, {u:?}");
+        assert!(
+            (u[1] / u[0] + 0.1 / 1.9).abs() < 1e-9,
+            "at the centre: {u:?}"
+        );
+
+        // A wall 1.2 m long between the robot (2 m east) and the centre (0.1, 0.1).
+        p.obstacles = vec![Obstacle::Rect {
+            min: [0.9, -0.6],
+            max: [1.0, 0.8],
+        }];
+        let mut walled = NmSsc::new(&p);
+        flat(&mut walled, [2.0, 0.0], &nbs);
+        let u = walled.gather([2.0, 0.0], 0, 0.0);
+        let speed = u[0].hypot(u[1]);
+        // Towards a corner of the wall: west, and clearly north or south of the straight line
+        // (heading straight at the centre would point within 3 degrees of due west).
+        assert!(u[0] < 0.0 && speed > 0.1, "{u:?}");
+        assert!(
+            u[1].abs() / speed > 0.2,
+            "heads for a corner, not into the wall: {u:?}"
         );
     }
 

@@ -839,6 +839,7 @@ mod tests {
                 ..ControllerCfg::default()
             }
             .resolved(),
+            topology: ipc_types::scenario::Topology::All,
         }
     }
 

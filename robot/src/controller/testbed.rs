@@ -92,6 +92,7 @@ pub fn run_lying(scenario: &Scenario, liar: Option<u32>, light: Option<f64>) -> 
                 init_speed: starts[i].speed,
                 obstacles: s.obstacles.clone(),
                 cfg: s.controller.clone(),
+                topology: s.comms.topology,
             })
         })
         .collect();
@@ -546,6 +547,7 @@ mod tests {
                         init_speed: 0.3,
                         obstacles: s.obstacles.clone(),
                         cfg: s.controller.clone(),
+                        topology: s.comms.topology,
                     })
                 })
                 .collect();
