@@ -453,7 +453,9 @@ impl NmSsc {
         let d = [centre[0] - pos[0], centre[1] - pos[1]];
         let r = d[0].hypot(d[1]);
         // Back towards the centre by the way round where an obstacle stands between (the
-        // straight pull keeps its own formula, as the pull to the slot does).
+        // straight pull keeps its own formula, as the pull to the slot does). The route's
+        // memory of the corner it heads for is shared with the lone climb's way round, which
+        // may have asked for another goal this tick; measured so (docs/results.md, stop 36).
         let mut u = if r > TETHER_M {
             let leg = self.route.leg(pos, centre);
             if leg.round {
