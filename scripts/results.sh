@@ -2,7 +2,7 @@
 # Regenerates the measured tables of docs/results.md: 100 seeds of paper-3 and of paper-7 for
 # every configuration the issue asks for, each a `fleet sweep`, then one table per scenario.
 #
-#   scripts/results.sh                 # all of it (about 45 minutes on 2 cores)
+#   scripts/results.sh                 # all of it (about 45 minutes on 2 cores with 38 files; more now)
 #   SEEDS=1..10 UNTUNED_SEEDS=1..5 scripts/results.sh     # a quick look
 #   UNTUNED="tilted-5 low-lamp-7" scripts/results.sh      # only these untuned scenarios
 #   ONLY=gradient scripts/results.sh   # only the configurations whose name starts so
