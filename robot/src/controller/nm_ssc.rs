@@ -1022,7 +1022,7 @@ mod tests {
                 ..ControllerCfg::default()
             }
             .resolved(),
-            topology: ipc_types::scenario::Topology::All,
+            topology: Topology::All,
         }
     }
 
@@ -1547,7 +1547,7 @@ mod tests {
             "at the centre: {u:?}"
         );
 
-        // A wall 1.2 m long between the robot (2 m east) and the centre (0.1, 0.1).
+        // A wall 1.4 m long between the robot (2 m east) and the centre (0.1, 0.1).
         p.obstacles = vec![Obstacle::Rect {
             min: [0.9, -0.6],
             max: [1.0, 0.8],
