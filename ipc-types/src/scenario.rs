@@ -249,6 +249,16 @@ impl Topology {
             Topology::Range => "range",
         }
     }
+
+    /// How many teammates each robot of a team of `n` hears while every link is up, where the
+    /// topology fixes it; `None` for `range`, where who hears whom changes as the robots move.
+    pub fn hears(self, n: usize) -> Option<usize> {
+        match self {
+            Topology::All => Some(n.saturating_sub(1)),
+            Topology::Ring => Some(n.saturating_sub(1).min(2)),
+            Topology::Range => None,
+        }
+    }
 }
 
 /// `[comms]`.
@@ -928,11 +938,7 @@ impl Scenario {
         let shares = matches!(c.kind, ControllerKind::NmSsc | ControllerKind::Gradient);
         let n = self.robots.count as usize;
         let how = self.comms.topology.as_str();
-        let hears = match self.comms.topology {
-            Topology::All => Some(n.saturating_sub(1)),
-            Topology::Ring => Some(n.saturating_sub(1).min(2)),
-            Topology::Range => None,
-        };
+        let hears = self.comms.topology.hears(n);
         if let Some(h) = hears.filter(|&h| shares && f > 0 && h < 2 * f + 1) {
             let joins = if c.join_agreement_m.is_some_and(|m| m > 0.0) && h > f {
                 "takes the team's only where its neighbours agree (controller.join_agreement_m)"

@@ -45,7 +45,7 @@
 
 use std::f64::consts::FRAC_1_SQRT_2;
 
-use ipc_types::scenario::{DitherOn, Topology};
+use ipc_types::scenario::DitherOn;
 
 use super::esc::phase;
 use ipc_types::MAX_ROBOTS;
@@ -287,8 +287,9 @@ pub struct NmSsc {
     resid: Vec<f64>,
     dedup: Dedup,
     route: Route,
-    /// Whether a robot that hears the whole team keeps hearing it wherever it goes: in `all`
-    /// and `ring` topology it does; in `range` only while the team keeps within range.
+    /// Whether a robot that hears the whole team keeps hearing it wherever it goes: where the
+    /// topology fixes who hears whom (`all`, `ring`;
+    /// [`Topology::hears`](ipc_types::scenario::Topology::hears)), not in `range`.
     hears_for_good: bool,
     heard_tick: u64,
     /// The own readings of the last ticks, for the own track ([`OwnHistory::track`]).
@@ -356,7 +357,7 @@ impl NmSsc {
             resid: vec![0.0; MAX_ROBOTS + 1],
             dedup: Dedup::default(),
             route,
-            hears_for_good: p.topology != Topology::Range,
+            hears_for_good: p.topology.hears(p.robots as usize).is_some(),
             heard_tick: 0,
             history: OwnHistory::default(),
             probe: None,
@@ -1004,7 +1005,7 @@ mod tests {
     use super::*;
     use crate::controller::gradient::HISTORY;
     use crate::controller::FixedClock;
-    use ipc_types::scenario::{ControllerCfg, ControllerKind, Obstacle};
+    use ipc_types::scenario::{ControllerCfg, ControllerKind, Obstacle, Topology};
 
     fn params(cancel: bool) -> Params {
         Params {
@@ -1467,6 +1468,11 @@ mod tests {
         assert_eq!(c.sigma(), 1.0, "nobody heard for a second: the full dither");
     }
 
+    /// This tick's readings for a robot at `own` among `nbs`, every light 1.0 (flat).
+    fn flat(c: &mut NmSsc, own: [f64; 2], tick: u64, nbs: &[Neighbour]) {
+        c.readings(tick, [own[0], own[1], 0.0], 1.0, nbs);
+    }
+
     /// Without an estimate a robot keeps within TETHER_M of the centre of those it hears,
     /// unless it hears the whole team; inside that it is left alone (on flat readings: no
     /// slope to climb).
@@ -1481,10 +1487,6 @@ mod tests {
             neighbour(3, [0.3, 0.0], None),
             neighbour(4, [-0.3, -0.3], None),
         ];
-        // Flat readings: every light 1.0.
-        let flat = |c: &mut NmSsc, own: [f64; 2], tick: u64, nbs: &[Neighbour]| {
-            c.readings(tick, [own[0], own[1], 0.0], 1.0, nbs);
-        };
         // 2 m east of the centre (0, 0): pulled back west by pull · (2 − TETHER_M).
         flat(&mut c, [2.0, 0.0], 0, &nbs);
         let u = c.gather([2.0, 0.0], 0, 0.0);
@@ -1519,9 +1521,6 @@ mod tests {
     /// the tether takes the way round it rather than pressing the robot into the wall.
     #[test]
     fn in_range_the_tether_holds_though_all_are_heard_and_goes_round_a_wall() {
-        let flat = |c: &mut NmSsc, own: [f64; 2], nbs: &[Neighbour]| {
-            c.readings(0, [own[0], own[1], 0.0], 1.0, nbs);
-        };
         let nbs = [
             neighbour(1, [0.0, 0.0], None),
             neighbour(2, [0.0, 0.3], None),
@@ -1530,7 +1529,7 @@ mod tests {
         let mut p = params(true);
         p.robots = 4;
         let mut all = NmSsc::new(&p);
-        flat(&mut all, [2.0, 0.0], &nbs);
+        flat(&mut all, [2.0, 0.0], 0, &nbs);
         assert_eq!(
             all.gather([2.0, 0.0], 0, 0.0),
             [0.0; 2],
@@ -1538,7 +1537,7 @@ mod tests {
         );
         p.topology = Topology::Range;
         let mut range = NmSsc::new(&p);
-        flat(&mut range, [2.0, 0.0], &nbs);
+        flat(&mut range, [2.0, 0.0], 0, &nbs);
         let u = range.gather([2.0, 0.0], 0, 0.0);
         // Straight back at the centre (0.1, 0.1), from 1.9 m east and 0.1 m south of it.
         assert!(u[0] < -0.1, "range: pulled back, {u:?}");
@@ -1553,7 +1552,7 @@ mod tests {
             max: [1.0, 0.8],
         }];
         let mut walled = NmSsc::new(&p);
-        flat(&mut walled, [2.0, 0.0], &nbs);
+        flat(&mut walled, [2.0, 0.0], 0, &nbs);
         let u = walled.gather([2.0, 0.0], 0, 0.0);
         let speed = u[0].hypot(u[1]);
         // Towards a corner of the wall: west, and clearly north or south of the straight line
