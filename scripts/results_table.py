@@ -133,6 +133,10 @@ def main():
         ("ring-lamp-10", "held out, twelfth set"),
         ("cup-quad-8", "held out, twelfth set"),
         ("bend-lamp-7", "held out, twelfth set"),
+        ("wide-gauss-11", "held out, thirteenth set"),
+        ("ring-quad-9", "held out, thirteenth set"),
+        ("slot-lamp-6", "held out, thirteenth set"),
+        ("drift-gauss-8", "held out, thirteenth set"),
     ]
     if untuned_seeds and any((base / u).exists() for u, _ in untuned):
         body += [
@@ -142,7 +146,7 @@ def main():
             f"Seeds {untuned_seeds} of each scenario file in `scenarios/` (lockstep, release "
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
-            "written and frozen before any controller ran on them (twelve sets, each written "
+            "written and frozen before any controller ran on them (thirteen sets, each written "
             "before the revision that first ran it). Each controller's rows are of the last "
             "revision that swept them over these seeds, which the text below the tables names; "
             "later revisions measured both controllers over seeds 1–100 (below).",

@@ -742,8 +742,12 @@ impl NmSsc {
         // freedom beyond the plane's three.
         let m = n - self.f;
         // The standard error of either component of the slope, for readings spread evenly
-        // round their centre: s / √(Σ|r|²/2).
+        // round their centre: s / √(Σ|r|²/2). The scatter s about the plane is never taken as
+        // smaller than the robot's own tick-to-tick noise: with few degrees of freedom left
+        // after the drop, which keeps the best-fitting subset, the residuals alone often
+        // understate it, and a slope made of noise passed the test (`far-gauss-7`).
         let s = (ss / (m - 3) as f64).sqrt();
+        let s = self.noise.std().map_or(s, |sd| s.max(sd));
         let se = s / (0.5 * rr).sqrt().max(1e-9);
         let g = plane.gradient;
         let norm = g[0].hypot(g[1]);
@@ -1165,6 +1169,38 @@ mod tests {
         c.pts.truncate(4);
         c.keep.truncate(4);
         assert_eq!(c.team_slope(Trimming::Residuals), None);
+    }
+
+    /// The scatter about the plane is never taken as smaller than the robot's own noise:
+    /// readings that happen to lie close to a gently tilted plane pass the test on their
+    /// residuals alone, but not once the robot knows its own readings jitter by more.
+    #[test]
+    fn the_team_slope_is_tested_against_the_own_noise_at_least() {
+        let mut c = NmSsc::new(&params(true));
+        c.pts.clear();
+        c.keep.clear();
+        let jitter = [1e-4, -2e-4, 1e-4, -1e-4, 2e-4, -1e-4];
+        for (k, d) in jitter.iter().enumerate() {
+            let a = k as f64 * std::f64::consts::PI / 3.0;
+            let p = [0.2 * a.cos(), 0.2 * a.sin()];
+            c.pts.push([p[0], p[1], 5.0 + 0.1 * p[0] + d]);
+            c.keep.push(true);
+        }
+        assert!(c.noise.std().is_none(), "no own noise known yet");
+        let u = c
+            .team_slope(Trimming::LeaveOneOut)
+            .expect("on the residuals alone the tilt is beyond doubt");
+        assert!(u[0] > 0.99, "{u:?}");
+        for k in 0..40 {
+            c.noise
+                .add(5.0 + if k % 2 == 0 { 0.05 } else { -0.05 }, 0.01);
+        }
+        assert!(c.noise.std().is_some_and(|sd| sd > 0.02));
+        assert_eq!(
+            c.team_slope(Trimming::LeaveOneOut),
+            None,
+            "against the own noise it is not"
+        );
     }
 
     /// A team spread unevenly, a gentle slope rising east, and the westernmost reading a
