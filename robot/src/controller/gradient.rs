@@ -1474,6 +1474,16 @@ impl Fresh {
 /// noise (of the measured positions) the robot would otherwise chase by turning on the spot.
 pub const DEADBAND_M: f64 = 0.005;
 
+/// How far, radians, a gradient robot's slot leads its place on its ring of the formation,
+/// so that the rings turn, at about `consensus_gain` times this (0.3 rad/s at the default
+/// gain), and every robot off the centre keeps taking readings round the estimate. At rest a
+/// robot's readings are all alike, and the running fit, with one level per robot, learns
+/// from them only that robot's level: the field's shape, and with it the peak, stays what the
+/// team saw on its way in. A broad gaussian approached from one side put the team's peak
+/// 6 cm short of the source in every seed looked at of `wide-gauss-11` (docs/results.md,
+/// stop 37), and its outer ring outside the goal disc.
+pub const RING_LEAD_RAD: f64 = 0.06;
+
 /// The radius, in spacings, of a ring of `m` robots whose neighbours are one spacing apart
 /// (a single robot sits at the centre).
 fn ring_radius(m: usize) -> f64 {
@@ -1562,6 +1572,8 @@ pub struct Formation {
     /// [`Formation::outer_radius`]'s own shells and the team size they are for.
     outer: Vec<(usize, f64)>,
     outer_n: usize,
+    /// How far, radians, each slot leads its robot's place on its ring ([`Formation::leading`]).
+    lead: f64,
 }
 
 impl Formation {
@@ -1579,7 +1591,16 @@ impl Formation {
             last: vec![0; MAX_ROBOTS + 2],
             outer: Vec::with_capacity(MAX_ROBOTS + 1),
             outer_n: 0,
+            lead: 0.0,
         }
+    }
+
+    /// The same formation with each slot `lead` radians ahead (anticlockwise) of where its
+    /// robot's ring is turned to: robots pulled to their slots then go round the estimate, and
+    /// the ring keeps turning (gradient's [`RING_LEAD_RAD`]).
+    pub fn leading(mut self, lead: f64) -> Self {
+        self.lead = lead;
+        self
     }
 
     /// [`formation_radius`] of `n` robots at this spacing, without allocating (the shells are
@@ -1705,7 +1726,7 @@ impl Formation {
                 } else {
                     sn.atan2(c)
                 };
-                let a = turn + step * mine as f64;
+                let a = turn + step * mine as f64 + self.lead;
                 let r = radius * self.spacing;
                 return [x[0] + r * a.cos(), x[1] + r * a.sin()];
             }
@@ -1964,7 +1985,7 @@ impl Gradient {
     pub fn new(p: &Params) -> Self {
         let t = p.cfg.tunables();
         let filter = SafetyFilter::new(p).with_reversing(true);
-        let formation = Formation::new(filter.crowd_spacing());
+        let formation = Formation::new(filter.crowd_spacing()).leading(RING_LEAD_RAD);
         let route = Route::for_filter(&p.obstacles, &filter);
         Self {
             f: p.cfg.resilience_f as usize,
@@ -2729,6 +2750,51 @@ mod tests {
         let mut f = Formation::new(0.2);
         for n in [3, 7, 12, 3, 64] {
             assert_eq!(f.outer_radius(n), formation_radius(n, 0.2), "{n}");
+        }
+    }
+
+    /// A leading formation turns every slot off the centre by the lead round the estimate,
+    /// and leaves the centre slot and the slots' distances alone.
+    #[test]
+    fn a_leading_formation_turns_its_slots_round_the_estimate() {
+        let x = [0.4, -0.3];
+        let spacing = 0.17;
+        let n = 7;
+        let pos: Vec<[f64; 2]> = (0..n)
+            .map(|i| {
+                let a = 2.4 * i as f64;
+                let r = 0.05 + 0.3 * i as f64 / n as f64;
+                [x[0] + r * a.cos(), x[1] + r * a.sin()]
+            })
+            .collect();
+        let beacon = |j: usize| Neighbour {
+            id: j as u32,
+            tick: 0,
+            pose: [pos[j][0], pos[j][1], 0.0],
+            velocity: [0.0; 2],
+            light: 0.0,
+            estimate: None,
+        };
+        let lead = 0.06;
+        for i in 0..n {
+            let others: Vec<Neighbour> = (0..n).filter(|&j| j != i).map(beacon).collect();
+            let still = Formation::new(spacing).slot(pos[i], &others, &[], x);
+            let led = Formation::new(spacing)
+                .leading(lead)
+                .slot(pos[i], &others, &[], x);
+            let (r0, r1) = (
+                (still[0] - x[0]).hypot(still[1] - x[1]),
+                (led[0] - x[0]).hypot(led[1] - x[1]),
+            );
+            assert!((r0 - r1).abs() < 1e-12, "robot {i}: {r0} against {r1}");
+            if r0 < 1e-12 {
+                assert_eq!(led, x, "the centre slot stays");
+                continue;
+            }
+            let turned =
+                (led[1] - x[1]).atan2(led[0] - x[0]) - (still[1] - x[1]).atan2(still[0] - x[0]);
+            let turned = turned.sin().atan2(turned.cos());
+            assert!((turned - lead).abs() < 1e-9, "robot {i}: turned {turned}");
         }
     }
 
