@@ -137,6 +137,10 @@ def main():
         ("ring-quad-9", "held out, thirteenth set"),
         ("slot-lamp-6", "held out, thirteenth set"),
         ("drift-gauss-8", "held out, thirteenth set"),
+        ("long-lamp-13", "held out, fourteenth set"),
+        ("ring-gauss-7", "held out, fourteenth set"),
+        ("twin-quad-6", "held out, fourteenth set"),
+        ("dusk-gauss-9", "held out, fourteenth set"),
     ]
     if untuned_seeds and any((base / u).exists() for u, _ in untuned):
         body += [
@@ -146,7 +150,7 @@ def main():
             f"Seeds {untuned_seeds} of each scenario file in `scenarios/` (lockstep, release "
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
-            "written and frozen before any controller ran on them (thirteen sets, each written "
+            "written and frozen before any controller ran on them (fourteen sets, each written "
             "before the revision that first ran it). Each controller's rows are of the last "
             "revision that swept them over these seeds, which the text below the tables names; "
             "later revisions measured both controllers over seeds 1–100 (below).",
