@@ -2706,14 +2706,7 @@ mod tests {
                     [x[0] + r * a.cos(), x[1] + r * a.sin()]
                 })
                 .collect();
-            let beacon = |j: usize| Neighbour {
-                id: j as u32,
-                tick: 0,
-                pose: [pos[j][0], pos[j][1], 0.0],
-                velocity: [0.0; 2],
-                light: 0.0,
-                estimate: None,
-            };
+            let beacon = |j: usize| nb(j as u32, 0, pos[j], 0.0);
             // Every robot heard; or a ring: the two ring neighbours heard, the rest sensed
             // (their links down, their poses from onboard sensing).
             for ring in [false, true] {
@@ -2767,14 +2760,7 @@ mod tests {
                 [x[0] + r * a.cos(), x[1] + r * a.sin()]
             })
             .collect();
-        let beacon = |j: usize| Neighbour {
-            id: j as u32,
-            tick: 0,
-            pose: [pos[j][0], pos[j][1], 0.0],
-            velocity: [0.0; 2],
-            light: 0.0,
-            estimate: None,
-        };
+        let beacon = |j: usize| nb(j as u32, 0, pos[j], 0.0);
         let lead = 0.06;
         for i in 0..n {
             let others: Vec<Neighbour> = (0..n).filter(|&j| j != i).map(beacon).collect();
