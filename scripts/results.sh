@@ -57,7 +57,7 @@ done
 # were written and frozen before any controller ran on them (two, then three, then three, then
 # four, four, three, four, four, four, four, four, four, four and four more).
 UNTUNED_SEEDS=${UNTUNED_SEEDS:-1..20}
-for scen in ${UNTUNED:-cluttered-4 lamp-12 offset-gaussian-5 far-lamp-6 ring-9 tilted-5 wide-gauss-8 low-lamp-7 narrow-gauss-6 long-quad-10 corner-lamp-4 dim-gauss-7 wall-lamp-5 wide-quad-14 ring-lamp-6 bar-lamp-6 posts-gauss-9 ell-quad-5 drift-lamp-10 gate-lamp-7 slant-gauss-8 dark-quad-6 hook-lamp-6 fence-gauss-8 chicane-quad-7 posts-lamp-9 split-gauss-9 far-quad-12 stair-lamp-5 cove-gauss-7 notch-lamp-8 bay-quad-6 zigzag-gauss-10 pillar-lamp-4 ring-gauss-8 maze-lamp-6 far-disc-9 corner-quad-5 high-lamp-6 ring-quad-7 wide-lamp-9 sharp-gauss-6 far-gauss-7 ring-lamp-10 cup-quad-8 bend-lamp-7 wide-gauss-11 ring-quad-9 slot-lamp-6 drift-gauss-8 long-lamp-13 ring-gauss-7 twin-quad-6 dusk-gauss-9}; do
+for scen in ${UNTUNED:-$(python3 scripts/results_table.py --names)}; do
   file=scenarios/$scen.toml
   usweep() { # name args...
     local name=$1

@@ -42,6 +42,66 @@ def old_rows(text):
 OLD = {}
 
 
+# The untuned scenario files (criterion 5) and their roles, in table order; scripts/results.sh
+# sweeps these names (`results_table.py --names`).
+UNTUNED = [
+    ("cluttered-4", "development set"),
+    ("lamp-12", "development set"),
+    ("offset-gaussian-5", "development set"),
+    ("far-lamp-6", "held out, first set"),
+    ("ring-9", "held out, first set"),
+    ("tilted-5", "held out, second set"),
+    ("wide-gauss-8", "held out, second set"),
+    ("low-lamp-7", "held out, second set"),
+    ("narrow-gauss-6", "held out, third set"),
+    ("long-quad-10", "held out, third set"),
+    ("corner-lamp-4", "held out, third set"),
+    ("dim-gauss-7", "held out, fourth set"),
+    ("wall-lamp-5", "held out, fourth set"),
+    ("wide-quad-14", "held out, fourth set"),
+    ("ring-lamp-6", "held out, fourth set"),
+    ("bar-lamp-6", "held out, fifth set"),
+    ("posts-gauss-9", "held out, fifth set"),
+    ("ell-quad-5", "held out, fifth set"),
+    ("drift-lamp-10", "held out, fifth set"),
+    ("gate-lamp-7", "held out, sixth set"),
+    ("slant-gauss-8", "held out, sixth set"),
+    ("dark-quad-6", "held out, sixth set"),
+    ("hook-lamp-6", "held out, seventh set"),
+    ("fence-gauss-8", "held out, seventh set"),
+    ("chicane-quad-7", "held out, seventh set"),
+    ("posts-lamp-9", "held out, seventh set"),
+    ("split-gauss-9", "held out, eighth set"),
+    ("far-quad-12", "held out, eighth set"),
+    ("stair-lamp-5", "held out, eighth set"),
+    ("cove-gauss-7", "held out, eighth set"),
+    ("notch-lamp-8", "held out, ninth set"),
+    ("bay-quad-6", "held out, ninth set"),
+    ("zigzag-gauss-10", "held out, ninth set"),
+    ("pillar-lamp-4", "held out, ninth set"),
+    ("ring-gauss-8", "held out, tenth set"),
+    ("maze-lamp-6", "held out, tenth set"),
+    ("far-disc-9", "held out, tenth set"),
+    ("corner-quad-5", "held out, tenth set"),
+    ("high-lamp-6", "held out, eleventh set"),
+    ("ring-quad-7", "held out, eleventh set"),
+    ("wide-lamp-9", "held out, eleventh set"),
+    ("sharp-gauss-6", "held out, eleventh set"),
+    ("far-gauss-7", "held out, twelfth set"),
+    ("ring-lamp-10", "held out, twelfth set"),
+    ("cup-quad-8", "held out, twelfth set"),
+    ("bend-lamp-7", "held out, twelfth set"),
+    ("wide-gauss-11", "held out, thirteenth set"),
+    ("ring-quad-9", "held out, thirteenth set"),
+    ("slot-lamp-6", "held out, thirteenth set"),
+    ("drift-gauss-8", "held out, thirteenth set"),
+    ("long-lamp-13", "held out, fourteenth set"),
+    ("ring-gauss-7", "held out, fourteenth set"),
+    ("twin-quad-6", "held out, fourteenth set"),
+    ("dusk-gauss-9", "held out, fourteenth set"),
+]
+
+
 def table(base, scen):
     lines = [
         f"### {scen}",
@@ -86,62 +146,7 @@ def main():
         "",
         table(base, "paper-7"),
     ]
-    untuned = [
-        ("cluttered-4", "development set"),
-        ("lamp-12", "development set"),
-        ("offset-gaussian-5", "development set"),
-        ("far-lamp-6", "held out, first set"),
-        ("ring-9", "held out, first set"),
-        ("tilted-5", "held out, second set"),
-        ("wide-gauss-8", "held out, second set"),
-        ("low-lamp-7", "held out, second set"),
-        ("narrow-gauss-6", "held out, third set"),
-        ("long-quad-10", "held out, third set"),
-        ("corner-lamp-4", "held out, third set"),
-        ("dim-gauss-7", "held out, fourth set"),
-        ("wall-lamp-5", "held out, fourth set"),
-        ("wide-quad-14", "held out, fourth set"),
-        ("ring-lamp-6", "held out, fourth set"),
-        ("bar-lamp-6", "held out, fifth set"),
-        ("posts-gauss-9", "held out, fifth set"),
-        ("ell-quad-5", "held out, fifth set"),
-        ("drift-lamp-10", "held out, fifth set"),
-        ("gate-lamp-7", "held out, sixth set"),
-        ("slant-gauss-8", "held out, sixth set"),
-        ("dark-quad-6", "held out, sixth set"),
-        ("hook-lamp-6", "held out, seventh set"),
-        ("fence-gauss-8", "held out, seventh set"),
-        ("chicane-quad-7", "held out, seventh set"),
-        ("posts-lamp-9", "held out, seventh set"),
-        ("split-gauss-9", "held out, eighth set"),
-        ("far-quad-12", "held out, eighth set"),
-        ("stair-lamp-5", "held out, eighth set"),
-        ("cove-gauss-7", "held out, eighth set"),
-        ("notch-lamp-8", "held out, ninth set"),
-        ("bay-quad-6", "held out, ninth set"),
-        ("zigzag-gauss-10", "held out, ninth set"),
-        ("pillar-lamp-4", "held out, ninth set"),
-        ("ring-gauss-8", "held out, tenth set"),
-        ("maze-lamp-6", "held out, tenth set"),
-        ("far-disc-9", "held out, tenth set"),
-        ("corner-quad-5", "held out, tenth set"),
-        ("high-lamp-6", "held out, eleventh set"),
-        ("ring-quad-7", "held out, eleventh set"),
-        ("wide-lamp-9", "held out, eleventh set"),
-        ("sharp-gauss-6", "held out, eleventh set"),
-        ("far-gauss-7", "held out, twelfth set"),
-        ("ring-lamp-10", "held out, twelfth set"),
-        ("cup-quad-8", "held out, twelfth set"),
-        ("bend-lamp-7", "held out, twelfth set"),
-        ("wide-gauss-11", "held out, thirteenth set"),
-        ("ring-quad-9", "held out, thirteenth set"),
-        ("slot-lamp-6", "held out, thirteenth set"),
-        ("drift-gauss-8", "held out, thirteenth set"),
-        ("long-lamp-13", "held out, fourteenth set"),
-        ("ring-gauss-7", "held out, fourteenth set"),
-        ("twin-quad-6", "held out, fourteenth set"),
-        ("dusk-gauss-9", "held out, fourteenth set"),
-    ]
+    untuned = UNTUNED
     if untuned_seeds and any((base / u).exists() for u, _ in untuned):
         body += [
             "",
@@ -168,4 +173,7 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] == ["--names"]:
+        print(" ".join(name for name, _ in UNTUNED))
+    else:
+        main()
