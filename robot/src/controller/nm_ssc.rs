@@ -1072,10 +1072,7 @@ mod tests {
         let mut c = NmSsc::new(&params(true));
         assert_eq!(c.f, 1);
         // The own readings' tick-to-tick noise: about 0.01.
-        for k in 0..40 {
-            c.noise
-                .add(5.0 + if k % 2 == 0 { 0.01 } else { -0.01 }, 0.01);
-        }
+        own_noise(&mut c, 0.01);
         assert!(c.noise.std().is_some());
         let with = |c: &mut NmSsc, z: &dyn Fn([f64; 2]) -> f64, liar: Option<f64>| {
             c.pts.clear();
@@ -1191,10 +1188,7 @@ mod tests {
             .team_slope(Trimming::LeaveOneOut)
             .expect("on the residuals alone the tilt is beyond doubt");
         assert!(u[0] > 0.99, "{u:?}");
-        for k in 0..40 {
-            c.noise
-                .add(5.0 + if k % 2 == 0 { 0.05 } else { -0.05 }, 0.01);
-        }
+        own_noise(&mut c, 0.05);
         assert!(c.noise.std().is_some_and(|sd| sd > 0.02));
         assert_eq!(
             c.team_slope(Trimming::LeaveOneOut),
@@ -1502,6 +1496,15 @@ mod tests {
             step(k, 999, &mut c);
         }
         assert_eq!(c.sigma(), 1.0, "nobody heard for a second: the full dither");
+    }
+
+    /// Forty own readings round 5.0 that alternate by ± `amplitude`: the robot's tick-to-tick
+    /// noise becomes known.
+    fn own_noise(c: &mut NmSsc, amplitude: f64) {
+        for k in 0..40 {
+            c.noise
+                .add(5.0 + if k % 2 == 0 { amplitude } else { -amplitude }, 0.01);
+        }
     }
 
     /// This tick's readings for a robot at `own` among `nbs`, every light 1.0 (flat).
