@@ -52,7 +52,7 @@ use ipc_types::MAX_ROBOTS;
 
 use super::gradient::{
     clamp_norm, deadband, fit_plane, lone_climb_round, min_eigen_2x2, trim, Formation, Fresh,
-    NoiseLevel, OwnHistory, Plane, QuadFit, DEADBAND_M, MISFIT_RATIO, OWN, TRACK_Z,
+    NoiseLevel, OwnHistory, Plane, QuadFit, DEADBAND_M, HISTORY, MISFIT_RATIO, OWN, TRACK_Z,
 };
 use super::route::Route;
 use super::safety::{SafetyFilter, SILENT_AFTER_TICKS};
@@ -203,6 +203,18 @@ pub const PROBATION_SIGMA_MIN: f64 = 0.3;
 /// ([`NmSsc::probation`]).
 pub const PROBATION_S: f64 = 5.0;
 
+/// A probed estimate is found downhill ([`NmSsc::probation`]) only by two verdicts of the own
+/// track, the second this many ticks or more after the first, so that the two tracks share no
+/// reading, and within [`DOWNHILL_WITHIN_TICKS`] of it. One verdict was final: the test runs
+/// every tick of a probe, and on a field flat to the noise, where a track's slope is noise
+/// alone, one of hundreds of ticks passes it by chance (`ring-gauss-7` seed 40: t = −3.2 at
+/// 4.6 m out, where the field's own slope is about 10⁻⁵ per metre), and the robot never
+/// probed that neighbour again.
+pub const DOWNHILL_CONFIRM_TICKS: u64 = HISTORY as u64;
+
+/// How long (ticks) a first downhill verdict waits for its second ([`DOWNHILL_CONFIRM_TICKS`]).
+pub const DOWNHILL_WITHIN_TICKS: u64 = 4 * HISTORY as u64;
+
 /// A robot with no slot takes the way round an obstacle its own slope leads into only once
 /// it is this close (metres) to one, and keeps to it while the slope still leads into it.
 /// Acting wherever the line up the slope was blocked, the rule cost `paper-7` 1.00 → 0.97
@@ -287,10 +299,6 @@ pub struct NmSsc {
     resid: Vec<f64>,
     dedup: Dedup,
     route: Route,
-    /// Whether a robot that hears the whole team keeps hearing it wherever it goes: where the
-    /// topology fixes who hears whom (`all`, `ring`;
-    /// [`Topology::hears`](ipc_types::scenario::Topology::hears)), not in `range`.
-    hears_for_good: bool,
     heard_tick: u64,
     /// The own readings of the last ticks, for the own track ([`OwnHistory::track`]).
     history: OwnHistory,
@@ -301,6 +309,13 @@ pub struct NmSsc {
     /// The tick from which each neighbour may be probed: after a pause where its probe ran its
     /// term, never (`u64::MAX`) where the own track proved its estimate downhill.
     probe_from: Vec<u64>,
+    /// The tick of the own track's first downhill verdict on the probed estimate, while it
+    /// waits for a second ([`DOWNHILL_CONFIRM_TICKS`]).
+    downhill_since: Option<u64>,
+    /// How many neighbours a robot hears at most where the topology fixes who hears whom
+    /// ([`Topology::hears`](ipc_types::scenario::Topology::hears): `all` and `ring`), `None` in
+    /// `range`.
+    hears_at_most: Option<usize>,
 }
 
 impl NmSsc {
@@ -357,12 +372,13 @@ impl NmSsc {
             resid: vec![0.0; MAX_ROBOTS + 1],
             dedup: Dedup::default(),
             route,
-            hears_for_good: p.topology.hears(p.robots as usize).is_some(),
             heard_tick: 0,
             history: OwnHistory::default(),
             probe: None,
             probe_since: 0,
             probe_from: vec![0; MAX_ROBOTS],
+            downhill_since: None,
+            hears_at_most: p.topology.hears(p.robots as usize),
         }
     }
 
@@ -416,7 +432,7 @@ impl NmSsc {
 
     /// Where a robot with no estimate (neither its own nor the team's) and not even an
     /// uncertain peak in its own fit heads, as a velocity of the control point, while it does
-    /// not hear every live teammate: back to within [`TETHER_M`] of the centre of the
+    /// may drift out of hearing: back to within [`TETHER_M`] of the centre of the
     /// neighbours it hears, and, where the team's readings slope beyond doubt
     /// ([`team_slope`](Self::team_slope), leaving each reading out in turn), up that slope at
     /// [`TEAM_ASCENT_M_S`]. Positions only for the centre, which a liar does not falsify (it
@@ -424,9 +440,14 @@ impl NmSsc {
     /// between the robot and the centre, the pull takes the way round it (`route`), as the
     /// pull to a slot does: straight, the tether held robots against a wall's far side
     /// (`notch-lamp-8` seed 4, docs/results.md). In `all` and `ring` topology a robot that
-    /// hears the whole team is left to its own dither and W-MSR: it cannot drift out of
-    /// hearing, and with the climb on in `all` topology the testbed's paper-7 with robot 6
-    /// lying lost 3 of 20 runs. In `range` topology hearing the whole team now does not keep
+    /// hears every neighbour the topology gives it (`hears_at_most`: the whole team in `all`,
+    /// its two ring neighbours in `ring`) is left to its own dither and W-MSR: it cannot drift
+    /// out of hearing, and with the climb on in `all` topology the testbed's paper-7 with robot
+    /// 6 lying lost 3 of 20 runs. In a ring the team climb never runs anyway (three readings a
+    /// tick, fewer than it needs), so the tether was all that was left: it pulled back every
+    /// robot whose dither had carried it off the flat tail of a faint field towards the
+    /// source, 0.7–0.9 m/s away from it (`ring-gauss-7` seeds 2 and 72: no robot ever within
+    /// 1.2 m of the source, where its fit finds a peak). In `range` topology hearing the whole team now does not keep
     /// it in hearing, so the tether holds there too: robots in the dark, each hearing all,
     /// drifted apart until they heard none (`narrow-gauss-6`, `sharp-gauss-6`).
     /// The neighbours heard are this tick's [`readings`](Self::readings) after the own one.
@@ -443,7 +464,7 @@ impl NmSsc {
     /// tick's readings (`pts`): nothing after the gathering reads them.
     fn gather(&mut self, pos: [f64; 2], dead: usize, travel: f64) -> [f64; 2] {
         let heard = self.pts.len() - 1;
-        if heard == 0 || (self.hears_for_good && heard + 1 + dead >= self.robots) {
+        if heard == 0 || self.hears_at_most.is_some_and(|most| heard + dead >= most) {
             self.team.clear();
             return [0.0; 2];
         }
@@ -563,8 +584,10 @@ impl NmSsc {
     /// liar's estimate cannot move the robot's own (it reports none, and W-MSR never takes
     /// it); it can only lead the robot, and the robot's own readings test where it is led:
     /// where its own track ([`OwnHistory::track`]) heads towards the estimate (within 45°)
-    /// and its readings fall along it by more than [`TRACK_Z`] standard errors, the estimate
-    /// lies downhill, and the neighbour that reports it is never probed again. The track
+    /// and its readings fall along it by more than [`TRACK_Z`] standard errors — on two ticks
+    /// [`DOWNHILL_CONFIRM_TICKS`] to [`DOWNHILL_WITHIN_TICKS`] apart, so on two tracks that
+    /// share no reading — the estimate lies downhill, and the neighbour that reports it is
+    /// never probed again. The track
     /// judges only an estimate beyond the formation round it ([`Formation::outer_radius`] of
     /// the team): within that disc the robot stands where a slot of the formation may lie,
     /// the peak may lie between it and the estimate, and readings that fall towards the
@@ -603,15 +626,31 @@ impl NmSsc {
         let (id, at) = (nb.id, nb.estimate?);
         if self.probe != Some(id) {
             self.probe_since = tick;
+            self.downhill_since = None;
         }
         // A term: led for PROBATION_S without a peak of its own, the robot gives up on it.
         let expired = (tick.saturating_sub(self.probe_since) as f64) * dt_s > PROBATION_S;
         let d = [at[0] - pos[0], at[1] - pos[1]];
         let r = d[0].hypot(d[1]);
-        let downhill = r > self.formation.outer_radius(self.robots)
+        let falls = r > self.formation.outer_radius(self.robots)
             && self.history.track(tick).is_some_and(|t| {
                 t.slope < -TRACK_Z * t.se && t.dir[0] * d[0] + t.dir[1] * d[1] > FRAC_1_SQRT_2 * r
             });
+        // Downhill takes two verdicts from tracks that share no reading.
+        if self
+            .downhill_since
+            .is_some_and(|t0| tick > t0 + DOWNHILL_WITHIN_TICKS)
+        {
+            self.downhill_since = None;
+        }
+        let downhill = falls
+            && match self.downhill_since {
+                None => {
+                    self.downhill_since = Some(tick);
+                    false
+                }
+                Some(t0) => tick >= t0 + DOWNHILL_CONFIRM_TICKS,
+            };
         if downhill || expired {
             if let Some(t) = self.probe_from.get_mut(id as usize) {
                 *t = if downhill {
@@ -1555,6 +1594,34 @@ mod tests {
         );
     }
 
+    /// In a ring a robot that hears both its ring neighbours hears all it ever can, wherever it
+    /// goes: no tether pulls it back towards them. One that hears only one of them (the other
+    /// silent) is still held.
+    #[test]
+    fn in_a_ring_a_robot_that_hears_both_its_neighbours_is_not_tethered() {
+        let mut p = params(true);
+        p.robots = 7;
+        p.topology = Topology::Ring;
+        let mut c = NmSsc::new(&p);
+        let both = [
+            neighbour(1, [0.0, 0.3], None),
+            neighbour(6, [0.0, -0.3], None),
+        ];
+        flat(&mut c, [2.0, 0.0], 0, &both);
+        assert_eq!(c.gather([2.0, 0.0], 0, 0.0), [0.0; 2]);
+        // Neighbour 6 silent: pulled back west towards neighbour 1.
+        let one = [neighbour(1, [0.0, 0.0], None)];
+        flat(&mut c, [2.0, 0.0], 0, &one);
+        let u = c.gather([2.0, 0.0], 0, 0.0);
+        let want = (c.pull * (2.0 - TETHER_M)).min(c.v_max);
+        assert!((u[0] + want).abs() < 1e-9 && u[1].abs() < 1e-9, "{u:?}");
+        // The same two neighbours heard in `range` topology: held.
+        p.topology = Topology::Range;
+        let mut r = NmSsc::new(&p);
+        flat(&mut r, [2.0, 0.0], 0, &both);
+        assert!(r.gather([2.0, 0.0], 0, 0.0)[0] < 0.0);
+    }
+
     /// In `range` topology the tether holds even for a robot that hears the whole team (in
     /// `all` it is left alone, as above); and with a wall between the robot and the centre,
     /// the tether takes the way round it rather than pressing the robot into the wall.
@@ -1622,6 +1689,8 @@ mod tests {
         let east = at(1, [0.3, 0.0], Some([2.0, 0.0]));
         let west = at(2, [-0.3, 0.0], Some([-2.0, 0.0]));
         let nbs = [east, west];
+        // The two neighbours as heard at `tick`.
+        let now = |tick: u64| [Neighbour { tick, ..east }, Neighbour { tick, ..west }];
         // The last HISTORY ticks up to `tick`, driving east 1 cm a tick from x = 0, readings
         // `light(x)` with a wiggle of ±0.01, so that the track's standard error is not zero.
         let drive = |c: &mut NmSsc, tick: u64, light: &dyn Fn(f64) -> f64| {
@@ -1632,24 +1701,64 @@ mod tests {
                 c.history.record(t, [x, 0.0], light(x) + wiggle, 0.0);
             }
             let pos = [0.01 * (HISTORY - 1) as f64, 0.0];
-            c.readings(tick, [pos[0], pos[1], 0.0], light(pos[0]), &nbs);
+            c.readings(tick, [pos[0], pos[1], 0.0], light(pos[0]), &now(tick));
             pos
         };
+        let falling = |x: f64| 1.0 - 2.0 * x;
         // A flat track proves nothing: the first neighbour's estimate, east, is probed.
         let pos = drive(&mut c, 100, &|_| 1.0);
-        assert_eq!(c.probation(100, 0.01, pos, true, &nbs), Some([2.0, 0.0]));
-        // Readings falling 2 per metre as it drives east, towards that estimate: dropped.
-        let pos = drive(&mut c, 101, &|x| 1.0 - 2.0 * x);
-        assert_eq!(c.probation(101, 0.01, pos, true, &nbs), None);
+        assert_eq!(
+            c.probation(100, 0.01, pos, true, &now(100)),
+            Some([2.0, 0.0])
+        );
+        // Readings falling 2 per metre as it drives east, towards that estimate: one verdict,
+        // and every tick after it whose track shares readings with the first, keep it...
+        let first = 101;
+        let confirm = first + DOWNHILL_CONFIRM_TICKS;
+        for tick in first..confirm {
+            let pos = drive(&mut c, tick, &falling);
+            assert_eq!(
+                c.probation(tick, 0.01, pos, true, &now(tick)),
+                Some([2.0, 0.0]),
+                "tick {tick}"
+            );
+        }
+        // ... and a second verdict, from a track that shares none, drops it.
+        let pos = drive(&mut c, confirm, &falling);
+        assert_eq!(c.probation(confirm, 0.01, pos, true, &now(confirm)), None);
         // The next tick the other neighbour's (west, behind the track, so not tested by it).
-        let pos = drive(&mut c, 102, &|x| 1.0 - 2.0 * x);
-        assert_eq!(c.probation(102, 0.01, pos, true, &nbs), Some([-2.0, 0.0]));
+        let next = confirm + 1;
+        let pos = drive(&mut c, next, &falling);
+        assert_eq!(
+            c.probation(next, 0.01, pos, true, &now(next)),
+            Some([-2.0, 0.0])
+        );
         // The first is never probed again, however its readings look.
-        let lone = [east];
-        c.readings(103, [0.0, 0.0, 0.0], 1.0, &lone);
-        assert_eq!(c.probation(103, 0.01, [0.0, 0.0], true, &lone), None);
+        let lone = [Neighbour {
+            tick: next + 1,
+            ..east
+        }];
+        c.readings(next + 1, [0.0, 0.0, 0.0], 1.0, &lone);
+        assert_eq!(c.probation(next + 1, 0.01, [0.0, 0.0], true, &lone), None);
+        // A verdict with no second within DOWNHILL_WITHIN_TICKS is forgotten: a verdict after
+        // that is a first one again.
+        let mut once = NmSsc::new(&p);
+        let pos = drive(&mut once, 100, &falling);
+        assert_eq!(
+            once.probation(100, 0.01, pos, true, &now(100)),
+            Some([2.0, 0.0])
+        );
+        let again = 100 + DOWNHILL_WITHIN_TICKS + 1;
+        let pos = drive(&mut once, again, &falling);
+        assert_eq!(
+            once.probation(again, 0.01, pos, true, &now(again)),
+            Some([2.0, 0.0])
+        );
+        let second = again + DOWNHILL_CONFIRM_TICKS;
+        let pos = drive(&mut once, second, &falling);
+        assert_eq!(once.probation(second, 0.01, pos, true, &now(second)), None);
         // The second is followed for PROBATION_S, and not a tick beyond.
-        let last = 102 + (PROBATION_S / 0.01).round() as u64;
+        let last = next + (PROBATION_S / 0.01).round() as u64;
         for tick in [last, last + 1] {
             let later = [Neighbour { tick, ..west }];
             let pos = drive(&mut c, tick, &|_| 1.0);
