@@ -99,6 +99,10 @@ UNTUNED = [
     ("ring-gauss-7", "held out, fourteenth set"),
     ("twin-quad-6", "held out, fourteenth set"),
     ("dusk-gauss-9", "held out, fourteenth set"),
+    ("ring-gauss-9", "held out, fifteenth set"),
+    ("ring-quad-5", "held out, fifteenth set"),
+    ("edge-gauss-8", "held out, fifteenth set"),
+    ("gap-lamp-7", "held out, fifteenth set"),
 ]
 
 
@@ -155,7 +159,7 @@ def main():
             f"Seeds {untuned_seeds} of each scenario file in `scenarios/` (lockstep, release "
             "build); the same byzantine robot 2 as above. *Development set*: scenarios the "
             "controllers' generalisation was developed on (never the paper's); *held out*: "
-            "written and frozen before any controller ran on them (fourteen sets, each written "
+            "written and frozen before any controller ran on them (fifteen sets, each written "
             "before the revision that first ran it). Each controller's rows are of the last "
             "revision that swept them over these seeds, which the text below the tables names; "
             "later revisions measured both controllers over seeds 1–100 (below).",
