@@ -446,8 +446,8 @@ impl NmSsc {
     /// 6 lying lost 3 of 20 runs. In a ring the team climb never runs anyway (three readings a
     /// tick, fewer than it needs), so the tether was all that was left: it pulled back every
     /// robot whose dither had carried it off the flat tail of a faint field towards the
-    /// source, 0.7–0.9 m/s away from it (`ring-gauss-7` seeds 2 and 72: no robot ever within
-    /// 1.2 m of the source, where its fit finds a peak). In `range` topology hearing the whole team now does not keep
+    /// source, 0.7–0.9 m/s away from it (`ring-gauss-7` seeds 2 and 72; in seed 2 no robot ever
+    /// came nearer than 2.1 m, and a fit finds a peak only within about 1.2 m). In `range` topology hearing the whole team now does not keep
     /// it in hearing, so the tether holds there too: robots in the dark, each hearing all,
     /// drifted apart until they heard none (`narrow-gauss-6`, `sharp-gauss-6`).
     /// The neighbours heard are this tick's [`readings`](Self::readings) after the own one.
@@ -636,20 +636,17 @@ impl NmSsc {
             && self.history.track(tick).is_some_and(|t| {
                 t.slope < -TRACK_Z * t.se && t.dir[0] * d[0] + t.dir[1] * d[1] > FRAC_1_SQRT_2 * r
             });
-        // Downhill takes two verdicts from tracks that share no reading.
-        if self
-            .downhill_since
-            .is_some_and(|t0| tick > t0 + DOWNHILL_WITHIN_TICKS)
-        {
-            self.downhill_since = None;
-        }
+        // Downhill takes two verdicts from tracks that share no reading; a first verdict
+        // with no second within DOWNHILL_WITHIN_TICKS is replaced by the next.
         let downhill = falls
             && match self.downhill_since {
-                None => {
+                Some(t0) if tick <= t0 + DOWNHILL_WITHIN_TICKS => {
+                    tick >= t0 + DOWNHILL_CONFIRM_TICKS
+                }
+                _ => {
                     self.downhill_since = Some(tick);
                     false
                 }
-                Some(t0) => tick >= t0 + DOWNHILL_CONFIRM_TICKS,
             };
         if downhill || expired {
             if let Some(t) = self.probe_from.get_mut(id as usize) {
